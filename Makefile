@@ -1,0 +1,59 @@
+# The two commands: `make run` and `make test`. Everything they need is installed here.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+DATA_DIR ?= .data
+HOST   ?= 127.0.0.1
+PORT   ?= 8000
+PYTEST_ARGS ?=
+# Debian packages the test suite drives for real (a browser for the e2e tests).
+TEST_DEBS := chromium
+
+.PHONY: run test install install-test vendor system-test-deps check-prereqs clean
+
+run: install
+	$(BIN)/dashboard serve --data-dir $(DATA_DIR) --host $(HOST) --port $(PORT)
+
+test: install-test
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+check-prereqs:
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "python3 >= 3.11 is needed")'
+	@$(PYTHON) -c 'import venv' 2>/dev/null || { echo "python3-venv is needed (apt-get install python3-venv)"; exit 1; }
+	@command -v node >/dev/null && node -e 'process.exit(parseInt(process.versions.node) >= 20 ? 0 : 1)' \
+	  || { echo "node >= 20 with npm is needed (apt-get install nodejs npm)"; exit 1; }
+
+$(BIN)/python: | check-prereqs
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+node_modules/.package-lock.json: package.json package-lock.json | check-prereqs
+	npm ci --no-audit --no-fund --loglevel=error
+
+vendor: node_modules/.package-lock.json
+	$(PYTHON) scripts/vendor.py
+
+$(VENV)/.installed: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e .
+	touch $@
+
+$(VENV)/.installed-test: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $@ $(VENV)/.installed
+
+install: vendor $(VENV)/.installed
+
+install-test: vendor system-test-deps $(VENV)/.installed-test
+
+# As root on Debian/Ubuntu, install what the tests drive for real when it is missing.
+system-test-deps:
+	@missing=""; for p in $(TEST_DEBS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing Debian packages:$$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
+	  else echo "missing Debian packages:$$missing (install them, or run make test as root)"; fi; \
+	fi
+
+clean:
+	rm -rf $(VENV) node_modules static/vendor build dist *.egg-info

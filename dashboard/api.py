@@ -1,0 +1,28 @@
+"""The public API for packages. A package imports only from here (see docs/packages.md)."""
+
+from flask_login import current_user as current_principal
+
+from .auth.audit import record as _record
+from .auth.permissions import AccessDenied, check, public, require
+from .cms.hookspecs import hookimpl
+from .cms.package import Package, PackageError
+from .storage import Migration
+from .web.realtime import PackageNamespace, socket_principal
+from .web.rest import ApiBlueprint, ApiError, ApiModel, not_found
+
+
+def audit(action: str, target: str = "", *, ok: bool = True, **detail) -> None:
+    """Add an entry to the audit log, as the current principal, from a request or event."""
+    from flask import request
+
+    from .state import state
+
+    actor = getattr(current_principal, "name", "system") if current_principal else "system"
+    _record(state().db, actor, action, target, ok=ok, ip=request.remote_addr or "", **detail)
+
+
+__all__ = [
+    "AccessDenied", "ApiBlueprint", "ApiError", "ApiModel", "Migration", "Package", "PackageError",
+    "PackageNamespace", "audit", "check", "current_principal", "hookimpl", "not_found", "public",
+    "require", "socket_principal",
+]

@@ -1,0 +1,1 @@
+"""Accounts, roles and permissions, sessions, API tokens, setup and embed links, audit log."""

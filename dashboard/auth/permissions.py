@@ -1,0 +1,128 @@
+"""The one permission check, for page views, REST routes and Socket.IO events alike.
+
+Every view must say what it needs: ``@require("pkg.verb")`` or ``@public``. A route that says
+nothing is refused (default deny, see ``enforce_declared``) and fails the permission-matrix test.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Callable
+
+from flask import request
+from flask_login import current_user
+
+from ..storage.database import now
+
+
+class AccessDenied(Exception):
+    """Raised by ``check``; the HTTP error handlers and the Socket.IO wrapper turn it into a reply."""
+
+    status = 403
+    code = "forbidden"
+
+    def __init__(self, message: str, permission: str | None = None):
+        super().__init__(message)
+        self.message = message
+        self.permission = permission
+
+
+class Unauthenticated(AccessDenied):
+    status = 401
+    code = "unauthenticated"
+
+
+class ReauthRequired(AccessDenied):
+    status = 401
+    code = "reauth_required"
+
+
+def check(permission: str, principal=None) -> None:
+    """Raise unless ``principal`` (default: the current one) holds ``permission`` right now."""
+    from ..state import state
+
+    principal = principal if principal is not None else current_user
+    if not getattr(principal, "is_authenticated", False):
+        raise Unauthenticated("log in or send an API token", permission)
+    if not principal.can(permission):
+        raise AccessDenied(f"this needs the permission {permission!r}", permission)
+    st = state()
+    if permission in st.registry.dangerous_permissions and principal.kind == "session":
+        window = st.core_settings().reauth_minutes * 60
+        if principal.auth_at is None or now() - principal.auth_at > window:
+            raise ReauthRequired("confirm your password to continue", permission)
+
+
+def in_socketio_event() -> bool:
+    return getattr(request, "namespace", None) is not None and hasattr(request, "sid")
+
+
+def socket_error(exc: AccessDenied) -> dict:
+    return {"ok": False, "error": {"code": exc.code, "message": exc.message, "status": exc.status}}
+
+
+def require(permission: str) -> Callable:
+    def decorate(fn):
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            if in_socketio_event():
+                from ..web.realtime import socket_principal
+
+                try:
+                    check(permission, socket_principal())
+                except AccessDenied as exc:
+                    return socket_error(exc)
+                return fn(*args, **kwargs)
+            check(permission)
+            return fn(*args, **kwargs)
+
+        wrapper._permission = permission
+        return wrapper
+
+    return decorate
+
+
+def public(fn):
+    """Mark a view as reachable without login (health checks, login page, static files)."""
+    fn._public = True
+    return fn
+
+
+def require_dynamic(resolve: Callable[..., str | None]) -> Callable:
+    """For generic routes (package pages) whose permission depends on the URL arguments.
+    ``resolve(**view_args)`` returns the permission, or None when the target does not exist."""
+
+    def decorate(fn):
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            permission = resolve(**kwargs)
+            if permission is not None:
+                check(permission)
+            return fn(*args, **kwargs)
+
+        wrapper._permission_resolver = resolve
+        return wrapper
+
+    return decorate
+
+
+PUBLIC_ENDPOINTS = {"static"}
+
+
+def declared(view) -> bool:
+    return any(hasattr(view, a) for a in ("_permission", "_public", "_permission_resolver"))
+
+
+def enforce_declared(app) -> None:
+    """Default deny: refuse any request to a view that declares no permission."""
+
+    @app.before_request
+    def _deny_undeclared():
+        endpoint = request.endpoint
+        if endpoint is None or endpoint in PUBLIC_ENDPOINTS:
+            return None
+        view = app.view_functions.get(endpoint)
+        if view is not None and not declared(view):
+            app.logger.error("refused %s: view %s declares no permission", request.path, endpoint)
+            raise AccessDenied("this route declares no permission")
+        return None

@@ -1,0 +1,58 @@
+"""Server-side login sessions: the cookie holds only a random session id, so logout, password
+changes and removals end a session everywhere at once."""
+
+from __future__ import annotations
+
+import secrets
+
+from sqlalchemy import select, update
+
+from ..storage import Database
+from ..storage.database import now
+from ..storage.schema import sessions, users
+
+
+def create(db: Database, user_id: int, lifetime_s: float, ip: str = "") -> str:
+    sid = secrets.token_urlsafe(32)
+    t = now()
+    with db.transaction() as conn:
+        conn.execute(sessions.insert().values(
+            id=sid, user_id=user_id, created_at=t, auth_at=t, last_seen=t,
+            expires_at=t + lifetime_s, revoked=False, ip=ip[:64],
+        ))
+    return sid
+
+
+def load(db: Database, sid: str) -> dict | None:
+    """The live session joined with its user, or None when unknown, revoked or expired."""
+    query = (
+        select(sessions, users.c.name, users.c.display_name, users.c.role)
+        .join(users, users.c.id == sessions.c.user_id)
+        .where(sessions.c.id == sid)
+    )
+    with db.transaction() as conn:
+        row = conn.execute(query).mappings().first()
+    if row is None or row["revoked"] or row["expires_at"] < now():
+        return None
+    return dict(row)
+
+
+def touch(db: Database, sid: str) -> None:
+    with db.transaction() as conn:
+        conn.execute(update(sessions).where(sessions.c.id == sid).values(last_seen=now()))
+
+
+def reauthenticated(db: Database, sid: str) -> None:
+    with db.transaction() as conn:
+        conn.execute(update(sessions).where(sessions.c.id == sid).values(auth_at=now()))
+
+
+def revoke(db: Database, sid: str) -> None:
+    with db.transaction() as conn:
+        conn.execute(update(sessions).where(sessions.c.id == sid).values(revoked=True))
+
+
+def expire(db: Database, sid: str) -> None:
+    """End a session as if its lifetime had run out (tests and admin tools use this)."""
+    with db.transaction() as conn:
+        conn.execute(update(sessions).where(sessions.c.id == sid).values(expires_at=now() - 1))

@@ -1,0 +1,123 @@
+"""User accounts. Names are short identifiers; display names are free text (always escaped)."""
+
+from __future__ import annotations
+
+import re
+from typing import Any
+
+from sqlalchemy import delete, func, insert, select, update
+
+from ..storage import Database
+from ..storage.database import now
+from ..storage.schema import sessions, users
+from . import passwords, roles
+
+USER_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+class UserError(ValueError):
+    pass
+
+
+def _public(row) -> dict[str, Any] | None:
+    if row is None:
+        return None
+    data = dict(row)
+    data.pop("password_hash", None)
+    return data
+
+
+def validate_name(name: str) -> str:
+    if not isinstance(name, str) or not USER_NAME.match(name):
+        raise UserError("user names are 1-64 letters, digits, '.', '-' or '_' (starting with a letter or digit)")
+    return name
+
+
+def create_user(db: Database, name: str, password: str, role: str, display_name: str = "") -> dict:
+    validate_name(name)
+    if not roles.role_exists(db, role):
+        raise UserError(f"no role {role!r}")
+    try:
+        password_hash = passwords.hash_password(password)
+    except passwords.PasswordPolicyError as exc:
+        raise UserError(str(exc)) from exc
+    with db.transaction() as conn:
+        if conn.execute(select(users.c.id).where(users.c.name == name)).first():
+            raise UserError(f"user {name!r} already exists")
+        conn.execute(insert(users).values(
+            name=name, display_name=(display_name or "")[:128], password_hash=password_hash,
+            role=role, created_at=now(),
+        ))
+    return get_user(db, name)
+
+
+def get_user(db: Database, name: str) -> dict | None:
+    with db.transaction() as conn:
+        return _public(conn.execute(select(users).where(users.c.name == name)).mappings().first())
+
+
+def get_user_by_id(db: Database, user_id: int) -> dict | None:
+    with db.transaction() as conn:
+        return _public(conn.execute(select(users).where(users.c.id == user_id)).mappings().first())
+
+
+def list_users(db: Database) -> list[dict]:
+    with db.transaction() as conn:
+        return [_public(r) for r in conn.execute(select(users).order_by(users.c.name)).mappings()]
+
+
+def count_admins(db: Database) -> int:
+    with db.transaction() as conn:
+        return conn.execute(select(func.count()).select_from(users).where(users.c.role == roles.ADMIN)).scalar_one()
+
+
+def authenticate(db: Database, name: str, password: str) -> dict | None:
+    with db.transaction() as conn:
+        row = conn.execute(select(users).where(users.c.name == name)).mappings().first()
+    ok = passwords.verify_password(row["password_hash"] if row else None, password)
+    return _public(row) if ok else None
+
+
+def _require(db: Database, name: str) -> dict:
+    user = get_user(db, name)
+    if user is None:
+        raise UserError(f"no user {name!r}")
+    return user
+
+
+def set_role(db: Database, name: str, role: str) -> dict:
+    user = _require(db, name)
+    if not roles.role_exists(db, role):
+        raise UserError(f"no role {role!r}")
+    if user["role"] == roles.ADMIN and role != roles.ADMIN and count_admins(db) <= 1:
+        raise UserError("cannot demote the last admin")
+    with db.transaction() as conn:
+        conn.execute(update(users).where(users.c.name == name).values(role=role))
+    return _require(db, name)
+
+
+def set_display_name(db: Database, name: str, display_name: str) -> dict:
+    _require(db, name)
+    with db.transaction() as conn:
+        conn.execute(update(users).where(users.c.name == name).values(display_name=display_name[:128]))
+    return _require(db, name)
+
+
+def set_password(db: Database, name: str, password: str) -> None:
+    """Changing a password ends every session of that user."""
+    user = _require(db, name)
+    try:
+        password_hash = passwords.hash_password(password)
+    except passwords.PasswordPolicyError as exc:
+        raise UserError(str(exc)) from exc
+    with db.transaction() as conn:
+        conn.execute(update(users).where(users.c.id == user["id"]).values(password_hash=password_hash))
+        conn.execute(update(sessions).where(sessions.c.user_id == user["id"]).values(revoked=True))
+
+
+def remove_user(db: Database, name: str) -> None:
+    user = _require(db, name)
+    if user["role"] == roles.ADMIN and count_admins(db) <= 1:
+        raise UserError("cannot remove the last admin")
+    with db.transaction() as conn:
+        conn.execute(delete(users).where(users.c.id == user["id"]))

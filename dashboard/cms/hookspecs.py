@@ -1,0 +1,39 @@
+"""The hooks a package's Python module may implement (pluggy). Every hook receives the
+package's own ``Package`` object (``dashboard.api.Package``); mark implementations with
+``@dashboard.api.hookimpl``. A hook that raises disables its package, never the dashboard."""
+
+import pluggy
+
+PROJECT = "robot_dashboard"
+hookspec = pluggy.HookspecMarker(PROJECT)
+hookimpl = pluggy.HookimplMarker(PROJECT)
+
+
+@hookspec
+def dashboard_settings_model(package):
+    """Return a pydantic model class for this package's settings (drives the settings form)."""
+
+
+@hookspec
+def dashboard_migrations(package):
+    """Return a list of ``dashboard.storage.Migration`` for this package's own tables."""
+
+
+@hookspec
+def dashboard_conditions(package):
+    """Return ``{name: callable() -> bool}``: conditions that manifests can name."""
+
+
+@hookspec
+def dashboard_setup(package):
+    """Register contributions: ``package.add_blueprint``, ``package.add_namespace``..."""
+
+
+@hookspec
+def dashboard_page_context(package, page):
+    """Return extra template variables for one of this package's pages (``page`` is its id)."""
+
+
+@hookspec
+def dashboard_shutdown(package):
+    """Release what ``dashboard_setup`` acquired (threads, processes, connections)."""

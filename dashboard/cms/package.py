@@ -1,0 +1,113 @@
+"""``Package``: what a package's hooks receive, its whole view of the dashboard (the public API)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
+
+from flask import Blueprint, url_for
+from pydantic import BaseModel
+
+from .manifest import Manifest
+
+if TYPE_CHECKING:
+    from .registry import Registry
+
+ACTIVE, DISABLED, ERROR = "active", "disabled", "error"
+
+
+class PackageError(Exception):
+    pass
+
+
+class Package:
+    def __init__(self, manifest: Manifest, folder: Path, source: str, registry: "Registry"):
+        self.manifest = manifest
+        self.id = manifest.id
+        self.folder = folder
+        self.source = source  # "bundled" | "installed" | "folder"
+        self.state = ACTIVE
+        self.error: str | None = None
+        self.loaded = False  # hooks imported and set up in this process
+        self.module: ModuleType | None = None
+        self.settings_model: type[BaseModel] | None = None
+        self.log = logging.getLogger(f"dashboard.pkg.{self.id}")
+        self._registry = registry
+        self._blueprints: list[Blueprint] = []
+        self._namespaces: list[Any] = []
+
+    # -- identity -------------------------------------------------------------------------
+    def permission(self, verb: str) -> str:
+        """The full name ``<pkg>.<verb>`` of one of this package's permissions."""
+        return self.manifest.permission_name(verb)
+
+    @property
+    def active(self) -> bool:
+        return self.state == ACTIVE
+
+    def fail(self, message: str) -> None:
+        self.state, self.error = ERROR, message
+        self.log.error("package %s disabled: %s", self.id, message)
+
+    # -- contributions (collected during dashboard_setup, applied when setup succeeded) ----
+    def add_blueprint(self, blueprint: Blueprint) -> None:
+        """A REST blueprint; it is mounted at ``/api/<pkg>/``."""
+        if blueprint.name != self.id and not blueprint.name.startswith(self.id + "_"):
+            raise PackageError(f"blueprint name {blueprint.name!r} must be {self.id!r} or start with '{self.id}_'")
+        self._blueprints.append(blueprint)
+
+    def add_namespace(self, namespace) -> None:
+        """A Socket.IO namespace (a ``dashboard.api.PackageNamespace``) at ``/<pkg>`` or below."""
+        from ..web.realtime import PackageNamespace
+
+        if not isinstance(namespace, PackageNamespace):
+            raise PackageError("namespaces must be dashboard.api.PackageNamespace instances")
+        ns = namespace.namespace
+        if ns != f"/{self.id}" and not ns.startswith(f"/{self.id}/"):
+            raise PackageError(f"namespace {ns!r} must be '/{self.id}' or below it")
+        namespace.package = self
+        self._namespaces.append(namespace)
+
+    # -- runtime helpers ------------------------------------------------------------------
+    @property
+    def settings(self) -> BaseModel | None:
+        """This package's current settings (validated), or None if it has no settings model."""
+        return self._registry.settings(self.id)
+
+    @property
+    def db(self):
+        from ..state import state
+
+        return state().db
+
+    def page_url(self, page: str, **values) -> str:
+        return url_for("cms.page", pkg=self.id, page=page, **values)
+
+    def static_url(self, filename: str) -> str:
+        return url_for("cms.package_static", pkg=self.id, filename=filename)
+
+    def emit(self, event: str, data: Any, namespace: str | None = None, **kwargs) -> None:
+        from ..state import state
+
+        state().socketio.emit(event, data, namespace=namespace or f"/{self.id}", **kwargs)
+
+    @property
+    def templates_dir(self) -> Path:
+        return self.folder / "templates"
+
+    @property
+    def static_dir(self) -> Path:
+        return self.folder / "static"
+
+    def describe(self) -> dict[str, Any]:
+        m = self.manifest
+        return {
+            "id": self.id, "name": m.name, "version": m.version, "description": m.description,
+            "source": self.source, "state": self.state, "error": self.error,
+            "folder": str(self.folder),
+            "permissions": [self.permission(p.verb) for p in m.permissions],
+            "pages": [p.id for p in m.pages], "conditions": list(m.conditions),
+            "has_settings": self.settings_model is not None,
+        }

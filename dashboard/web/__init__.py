@@ -1,0 +1,1 @@
+"""The web layer: REST conventions, errors, security headers, realtime, shell routes."""

@@ -1,0 +1,122 @@
+"""Socket.IO: one server, same-origin only (plus configured embed origins), no connection
+without a valid session, token or embed grant, and every event checked by ``require``."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from flask import g, request
+from flask_login import current_user
+from flask_socketio import Namespace, SocketIO
+
+from ..auth.identity import principal_for_credential
+from ..auth.permissions import AccessDenied, declared, require, socket_error
+
+log = logging.getLogger("dashboard.realtime")
+_credentials: dict[tuple[str, str], str | None] = {}
+
+
+def make_socketio(async_mode: str, message_queue: str | None, origin_allowed) -> SocketIO:
+    return SocketIO(async_mode=async_mode, message_queue=message_queue, manage_session=False,
+                    cors_allowed_origins=origin_allowed, max_http_buffer_size=1_000_000,
+                    logger=False, engineio_logger=False)
+
+
+def same_origin_or_embed(embed_origins):
+    """An engine.io origin check: the page's own origin, or one of ``embed_origins()``."""
+
+    def allowed(origin, environ) -> bool:
+        own = f"{environ.get('wsgi.url_scheme', 'http')}://{environ.get('HTTP_HOST', '')}"
+        ok = origin == own or origin in embed_origins()
+        if not ok:
+            log.warning("refused Socket.IO connection from origin %r", origin)
+        return ok
+
+    return allowed
+
+
+def socket_principal():
+    """The principal of the current Socket.IO event, re-validated at every event, so a
+    logout, revocation or expiry takes effect on open sockets at once."""
+    if "_socket_principal" in g:
+        return g._socket_principal
+    credential = _credentials.get((request.namespace, request.sid))
+    principal = principal_for_credential(credential) if credential else current_user
+    if not getattr(principal, "is_authenticated", False):
+        principal = current_user  # anonymous
+    g._socket_principal = principal
+    return principal
+
+
+class PackageNamespace(Namespace):
+    """Base class for every Socket.IO namespace. Subclasses define ``on_<event>`` handlers
+    decorated with ``@require("pkg.verb")``; undeclared handlers are refused. Override
+    ``connected(principal)`` / ``disconnected()`` instead of on_connect / on_disconnect."""
+
+    package = None
+    connect_permission: str | None = None  # default: any authenticated principal
+
+    def on_connect(self, auth=None):
+        credential = None
+        if isinstance(auth, dict) and isinstance(auth.get("token"), str):
+            credential = auth["token"][:600]
+        _credentials[(request.namespace, request.sid)] = credential
+        principal = socket_principal()
+        if not getattr(principal, "is_authenticated", False):
+            _credentials.pop((request.namespace, request.sid), None)
+            raise ConnectionRefusedError("unauthorized: log in or pass auth.token")
+        if self.connect_permission and not principal.can(self.connect_permission):
+            _credentials.pop((request.namespace, request.sid), None)
+            raise ConnectionRefusedError(f"forbidden: needs {self.connect_permission}")
+        self.connected(principal)
+
+    def on_disconnect(self, reason=None):
+        try:
+            self.disconnected()
+        finally:
+            _credentials.pop((request.namespace, request.sid), None)
+
+    def connected(self, principal) -> None:
+        pass
+
+    def disconnected(self) -> None:
+        pass
+
+    def trigger_event(self, event, *args):
+        if event == "disconnect":
+            return super().trigger_event(event, *args)
+        if self.package is not None and not self.package.active:
+            if event == "connect":
+                return False
+            return {"ok": False, "error": {"code": "not_found", "message": "package is disabled", "status": 404}}
+        if event == "connect":
+            return super().trigger_event(event, *args)
+        handler = getattr(self, "on_" + event, None)
+        if handler is None:
+            return {"ok": False, "error": {"code": "unknown_event", "message": f"no event {event!r}", "status": 404}}
+        if not declared(handler):
+            log.error("refused event %s on %s: handler declares no permission", event, self.namespace)
+            return socket_error(AccessDenied("this event declares no permission"))
+        return super().trigger_event(event, *args)
+
+    def handlers(self) -> dict[str, object]:
+        """Event name -> handler, for the docs and the permission-matrix test."""
+        return {name[3:]: getattr(self, name) for name in dir(self)
+                if name.startswith("on_") and name not in ("on_connect", "on_disconnect")}
+
+
+class CoreNamespace(PackageNamespace):
+    """The shell's own channel: connection status and the browser <-> dashboard round trip."""
+
+    def __init__(self):
+        super().__init__("/")
+
+    @require("core.view")
+    def on_ping(self, data=None):
+        return {"ok": True, "t": time.time(), "echo": data if isinstance(data, (int, float, str)) else None}
+
+    @require("core.view")
+    def on_whoami(self, data=None):
+        p = socket_principal()
+        return {"ok": True, "name": p.name, "role": p.role, "kind": p.kind}

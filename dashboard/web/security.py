@@ -1,0 +1,71 @@
+"""Security headers (CSP with frame-ancestors), CSRF on unsafe methods, session cookies."""
+
+from __future__ import annotations
+
+from flask import g, request
+from flask.sessions import SecureCookieSessionInterface
+from flask_wtf.csrf import CSRFProtect
+
+csrf = CSRFProtect()
+UNSAFE = {"POST", "PUT", "PATCH", "DELETE"}
+
+
+class SessionInterface(SecureCookieSessionInterface):
+    """Session cookies are Secure whenever the request came over HTTPS (directly or via a
+    trusted proxy), so one install works on http://robot.local and behind TLS."""
+
+    def get_cookie_secure(self, app) -> bool:
+        return request.is_secure or app.config.get("SESSION_COOKIE_SECURE", False)
+
+
+def content_security_policy(frame_ancestors: str) -> str:
+    return "; ".join([
+        "default-src 'self'",
+        "script-src 'self'",
+        "style-src 'self'",
+        "img-src 'self' data: blob:",
+        "media-src 'self' blob:",
+        "connect-src 'self'",
+        "font-src 'self'",
+        "object-src 'none'",
+        "base-uri 'self'",
+        "form-action 'self'",
+        f"frame-ancestors {frame_ancestors}",
+    ])
+
+
+def allow_framing_from(origins: list[str]) -> None:
+    """Called by embed views: this response may be framed by the configured origins."""
+    g.frame_ancestors = " ".join(["'self'", *origins])
+
+
+def register(app) -> None:
+    app.session_interface = SessionInterface()
+    app.config.update(
+        WTF_CSRF_CHECK_DEFAULT=False,  # checked below, only for cookie-authenticated requests
+        WTF_CSRF_TIME_LIMIT=None,  # the token lives as long as the session
+        SESSION_COOKIE_HTTPONLY=True,
+        SESSION_COOKIE_SAMESITE="Lax",
+        SESSION_COOKIE_NAME="rd_session",
+    )
+    csrf.init_app(app)
+
+    @app.before_request
+    def _csrf_for_cookie_sessions():
+        # Bearer credentials are not sent by browsers on their own, so they cannot be forged
+        # cross-site; everything authenticated by the cookie must carry the CSRF token.
+        if request.method in UNSAFE and not request.headers.get("Authorization", "").startswith("Bearer "):
+            csrf.protect()
+
+    @app.after_request
+    def _headers(resp):
+        ancestors = g.get("frame_ancestors", "'self'")
+        resp.headers.setdefault("Content-Security-Policy", content_security_policy(ancestors))
+        if ancestors == "'self'":
+            resp.headers.setdefault("X-Frame-Options", "SAMEORIGIN")
+        resp.headers.setdefault("X-Content-Type-Options", "nosniff")
+        resp.headers.setdefault("Referrer-Policy", "same-origin")
+        resp.headers.setdefault("Cross-Origin-Opener-Policy", "same-origin")
+        if request.endpoint not in ("static", "cms.package_static") and "Cache-Control" not in resp.headers:
+            resp.headers["Cache-Control"] = "no-store"
+        return resp

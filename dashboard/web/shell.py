@@ -1,0 +1,161 @@
+"""The shell's own routes: home, login/logout, first-run setup, re-authentication, health and
+the OpenAPI document. Package pages live in dashboard/cms/routes.py."""
+
+from __future__ import annotations
+
+from flask import Blueprint, abort, current_app, redirect, render_template, request, url_for
+from flask_login import current_user, login_user, logout_user
+from sqlalchemy import text
+
+from .. import __version__
+from ..auth import audit, sessions, setup_link, users
+from ..auth.permissions import public, require
+from ..state import state
+from .rest import ApiBlueprint, openapi_document
+from pydantic import BaseModel
+
+
+def safe_next(target: str | None) -> str:
+    """Only local paths: never redirect to another site after login."""
+    if not target or not target.startswith("/") or target.startswith("//") or "\\" in target:
+        return url_for("shell.home")
+    return request.script_root + target  # targets are app-relative paths (request.full_path)
+
+
+def client_ip() -> str:
+    return request.remote_addr or ""
+
+
+def start_session(user: dict) -> None:
+    st = state()
+    lifetime = st.core_settings().session_hours * 3600
+    sid = sessions.create(st.db, user["id"], lifetime, client_ip())
+    login_user(principal_from_sid(sid))
+
+
+def principal_from_sid(sid: str):
+    from ..auth.identity import principal_for_session
+
+    return principal_for_session(sid)
+
+
+def create_shell_blueprint(limiter) -> Blueprint:
+    bp = Blueprint("shell", __name__)
+
+    def login_limit() -> str:
+        return f"{state().core_settings().login_attempts_per_minute}/minute"
+
+    def failed(response) -> bool:
+        return response.status_code in (400, 401)
+
+    @bp.route("/")
+    @require("core.view")
+    def home():
+        return render_template("home.html")
+
+    @bp.route("/login", methods=["GET", "POST"])
+    @public
+    @limiter.limit(login_limit, methods=["POST"], deduct_when=failed)
+    @limiter.limit(login_limit, methods=["POST"], deduct_when=failed,
+                   key_func=lambda: "user:" + request.form.get("username", "")[:64])
+    def login():
+        st = state()
+        needs_setup = users.count_admins(st.db) == 0
+        if request.method == "GET":
+            if current_user.is_authenticated and current_user.kind == "session":
+                return redirect(safe_next(request.args.get("next")))
+            return render_template("login.html", needs_setup=needs_setup, next=request.args.get("next", ""))
+        name = request.form.get("username", "")[:64]
+        user = users.authenticate(st.db, name, request.form.get("password", "")[:1024])
+        if user is None:
+            audit.record(st.db, name or "?", "login", name, ok=False, ip=client_ip())
+            return render_template("login.html", error="Wrong user name or password.", username=name,
+                                   needs_setup=needs_setup, next=request.form.get("next", "")), 401
+        start_session(user)
+        audit.record(st.db, user["name"], "login", user["name"], ip=client_ip())
+        return redirect(safe_next(request.form.get("next")))
+
+    @bp.route("/logout", methods=["POST"])
+    @require("core.view")
+    def logout():
+        st = state()
+        if current_user.kind == "session":
+            sessions.revoke(st.db, current_user.session_id)
+            audit.record(st.db, current_user.name, "logout", current_user.name, ip=client_ip())
+        logout_user()
+        return redirect(url_for("shell.login"))
+
+    @bp.route("/reauth", methods=["GET", "POST"])
+    @require("core.view")
+    def reauth():
+        st = state()
+        if current_user.kind != "session":
+            abort(400, "only browser sessions re-authenticate")
+        if request.method == "GET":
+            return render_template("reauth.html", next=request.args.get("next", ""))
+        user = users.authenticate(st.db, current_user.name, request.form.get("password", "")[:1024])
+        if user is None:
+            audit.record(st.db, current_user.name, "reauth", current_user.name, ok=False, ip=client_ip())
+            return render_template("reauth.html", error="Wrong password.", next=request.form.get("next", "")), 401
+        sessions.reauthenticated(st.db, current_user.session_id)
+        audit.record(st.db, current_user.name, "reauth", current_user.name, ip=client_ip())
+        return redirect(safe_next(request.form.get("next")))
+
+    @bp.route("/setup", methods=["GET", "POST"])
+    @public
+    @limiter.limit(login_limit, methods=["POST"], deduct_when=failed)
+    def setup():
+        st = state()
+        token = request.values.get("token", "")
+        if not setup_link.is_valid(st.db, token):
+            audit.record(st.db, "anonymous", "setup", ok=False, ip=client_ip())
+            return render_template("error.html", status=403, code="setup_link_invalid",
+                                   message="This setup link is invalid, expired or already used. "
+                                           "Restart `dashboard serve` for a new one if no admin exists yet."), 403
+        if request.method == "GET":
+            return render_template("setup.html", token=token)
+        name = request.form.get("username", "")[:64]
+        password = request.form.get("password", "")[:1024]
+        if password != request.form.get("confirm", ""):
+            return render_template("setup.html", token=token, username=name, error="The passwords differ."), 400
+        try:
+            user = users.create_user(st.db, name, password, "admin", request.form.get("display_name", "")[:128])
+        except users.UserError as exc:
+            return render_template("setup.html", token=token, username=name, error=str(exc)), 400
+        setup_link.consume(st.db)
+        audit.record(st.db, user["name"], "setup", user["name"], ip=client_ip())
+        start_session(user)
+        return redirect(url_for("shell.home"))
+
+    return bp
+
+
+class Health(BaseModel):
+    status: str
+    version: str
+    database: str
+    packages_active: int
+    packages_failed: int
+
+
+def create_meta_api() -> ApiBlueprint:
+    api = ApiBlueprint("meta", __name__)
+
+    @api.get("/healthz", public=True, response=Health, summary="Liveness and basic health (no login)")
+    def healthz():
+        st = state()
+        try:
+            with st.db.transaction() as conn:
+                conn.execute(text("SELECT 1"))
+            database = "ok"
+        except Exception:
+            database = "error"
+        failed = len([p for p in st.registry.all_described() if p["state"] == "error"])
+        return Health(status="ok" if database == "ok" else "degraded", version=__version__,
+                      database=database, packages_active=len(st.registry.active()), packages_failed=failed)
+
+    @api.get("/api/openapi.json", public=True, summary="This OpenAPI 3.1 document")
+    def openapi():
+        return openapi_document(current_app, "robot-dashboard", __version__)
+
+    return api

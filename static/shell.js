@@ -1,0 +1,136 @@
+// robot-dashboard shell: theme, menu toggle, connection status, and forms that call the REST API.
+(function () {
+  "use strict";
+  const body = document.body;
+  const csrf = (document.querySelector('meta[name="csrf-token"]') || {}).content || "";
+  const grant = body.dataset.grant || "";
+
+  // --- theme: auto (follows the system), light or dark; remembered per browser -------------
+  const root = document.documentElement;
+  const themes = ["auto", "light", "dark"];
+  root.dataset.theme = localStorage.getItem("rd-theme") || "auto";
+  document.querySelectorAll(".theme-toggle").forEach((btn) => {
+    btn.title = "Theme: " + root.dataset.theme;
+    btn.addEventListener("click", () => {
+      const next = themes[(themes.indexOf(root.dataset.theme) + 1) % themes.length];
+      root.dataset.theme = next;
+      localStorage.setItem("rd-theme", next);
+      btn.title = "Theme: " + next;
+    });
+  });
+
+  // --- the menu on small screens ----------------------------------------------------------
+  const toggle = document.querySelector(".nav-toggle");
+  const nav = document.getElementById("nav");
+  if (toggle && nav) {
+    toggle.addEventListener("click", () => {
+      const open = nav.classList.toggle("open");
+      toggle.setAttribute("aria-expanded", String(open));
+    });
+  }
+
+  // --- REST helper shared with package pages ----------------------------------------------
+  async function api(method, url, data) {
+    const headers = { Accept: "application/json" };
+    if (grant) headers.Authorization = "Bearer " + grant;
+    else if (method !== "GET") headers["X-CSRFToken"] = csrf;
+    const init = { method, headers, credentials: "same-origin" };
+    if (data !== undefined) {
+      headers["Content-Type"] = "application/json";
+      init.body = JSON.stringify(data);
+    }
+    const resp = await fetch(url, init);
+    const text = await resp.text();
+    const json = text ? JSON.parse(text) : null;
+    if (!resp.ok) {
+      const err = (json && json.error) || { message: resp.statusText, code: "http_" + resp.status };
+      if (err.code === "reauth_required") {
+        window.location.href = body.dataset.home.replace(/\/$/, "") + "/reauth?next=" +
+          encodeURIComponent(window.location.pathname + window.location.search);
+      }
+      const e = new Error(err.message);
+      e.details = err;
+      throw e;
+    }
+    return json;
+  }
+
+  // --- forms with data-api submit JSON to the REST API ------------------------------------
+  function formValue(form) {
+    const out = {};
+    for (const el of form.elements) {
+      if (!el.name || el.disabled || el.type === "submit") continue;
+      if (el.dataset.skip !== undefined) continue;
+      if (el.type === "checkbox" && el.dataset.list !== undefined) {
+        out[el.name] = out[el.name] || [];
+        if (el.checked) out[el.name].push(el.value);
+      } else if (el.type === "checkbox") {
+        out[el.name] = el.checked;
+      } else if (el.dataset.type === "number") {
+        if (el.value !== "") out[el.name] = Number(el.value);
+      } else if (el.dataset.type === "lines") {
+        out[el.name] = el.value.split("\n").map((s) => s.trim()).filter(Boolean);
+      } else if (el.value !== "" || el.dataset.keepEmpty !== undefined) {
+        out[el.name] = el.value;
+      }
+    }
+    return out;
+  }
+
+  function describe(err) {
+    const d = err.details && err.details.details;
+    if (Array.isArray(d) && d.length) {
+      return err.message + ": " + d.map((x) => (x.loc || []).join(".") + " " + x.msg).join("; ");
+    }
+    return err.message;
+  }
+
+  document.querySelectorAll("form[data-api]").forEach((form) => {
+    form.addEventListener("submit", async (ev) => {
+      ev.preventDefault();
+      const errorBox = form.querySelector(".form-error");
+      const resultBox = form.querySelector(".form-result");
+      if (errorBox) errorBox.textContent = "";
+      if (form.dataset.confirm && !window.confirm(form.dataset.confirm)) return;
+      try {
+        const method = (form.dataset.method || "POST").toUpperCase();
+        const data = method === "DELETE" ? undefined : formValue(form);
+        const result = await api(method, form.dataset.api, data);
+        if (form.dataset.show && resultBox) {
+          resultBox.textContent = result[form.dataset.show];
+        } else {
+          window.location.reload();
+        }
+      } catch (err) {
+        if (errorBox) errorBox.textContent = describe(err);
+      }
+    });
+  });
+
+  // --- connection status: the shell's Socket.IO channel -----------------------------------
+  const status = document.getElementById("connection-status");
+  function setStatus(state, text) {
+    if (!status) return;
+    status.dataset.state = state;
+    const label = status.querySelector(".status-text");
+    if (label) label.textContent = text;
+    status.title = "Connection to the dashboard: " + text;
+  }
+  let socket = null;
+  if (status && typeof window.io === "function") {
+    socket = window.io("/", {
+      path: body.dataset.socketPath,
+      auth: grant ? { token: grant } : {},
+      transports: ["websocket", "polling"],
+    });
+    socket.on("connect", () => setStatus("online", "online"));
+    socket.on("disconnect", () => setStatus("offline", "offline"));
+    socket.on("connect_error", () => setStatus("offline", "offline"));
+  } else if (status) {
+    setStatus("offline", "no realtime library");
+  }
+
+  window.dashboard = { api, socket, grant, csrf, socketOptions: () => ({
+    path: body.dataset.socketPath, auth: grant ? { token: grant } : {}, transports: ["websocket", "polling"],
+  }) };
+})();

@@ -1,0 +1,78 @@
+"""Shared fixtures: a real app on a real SQLite file in a temporary data dir, users per role."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from dashboard.app import create_app
+from dashboard.auth import tokens, users
+from dashboard.config import load_config
+from dashboard.state import EXTENSION
+
+ROLES = ["viewer", "operator", "developer", "admin"]
+PASSWORD = "correct horse battery"
+EXAMPLE_PACKAGES = Path(__file__).parent / "data" / "packages"
+
+
+@pytest.fixture
+def make_app(tmp_path):
+    def _make(**overrides):
+        data_dir = overrides.pop("data_dir", tmp_path / "data")
+        config = load_config(data_dir, **overrides)
+        app = create_app(config)
+        app.config["TESTING"] = True
+        return app
+
+    return _make
+
+
+@pytest.fixture
+def app(make_app):
+    return make_app()
+
+
+@pytest.fixture
+def st(app):
+    return app.extensions[EXTENSION]
+
+
+@pytest.fixture
+def accounts(st):
+    """One user per builtin role, and a token for each (name -> token)."""
+    made = {}
+    for role in ROLES:
+        user = users.create_user(st.db, role, PASSWORD, role)
+        secret, _ = tokens.create(st.db, user["id"], role, "test")
+        made[role] = secret
+    return made
+
+
+def csrf_from(html: str) -> str:
+    m = re.search(r'name="csrf-token" content="([^"]+)"', html) or re.search(
+        r'name="csrf_token" value="([^"]+)"', html)
+    assert m, "no CSRF token in page"
+    return m.group(1)
+
+
+def login(client, name: str, password: str = PASSWORD):
+    page = client.get("/login")
+    resp = client.post("/login", data={"username": name, "password": password,
+                                       "csrf_token": csrf_from(page.get_data(as_text=True))})
+    return resp
+
+
+@pytest.fixture
+def logged_in(app, accounts):
+    """A test client logged in as the given role, with its CSRF token: (client, csrf)."""
+
+    def _login(role: str):
+        client = app.test_client()
+        resp = login(client, role)
+        assert resp.status_code == 302, resp.get_data(as_text=True)
+        csrf = csrf_from(client.get("/").get_data(as_text=True))
+        return client, csrf
+
+    return _login
