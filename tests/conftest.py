@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -14,13 +15,17 @@ from dashboard.state import EXTENSION
 
 ROLES = ["viewer", "operator", "developer", "admin"]
 PASSWORD = "correct horse battery"
-EXAMPLE_PACKAGES = Path(__file__).parent / "data" / "packages"
+ROOT = Path(__file__).resolve().parent.parent
+HELLO = ROOT / "docs" / "examples" / "hello"
+BROKEN = Path(__file__).resolve().parent / "data" / "broken"
 
 
 @pytest.fixture
 def make_app(tmp_path):
-    def _make(**overrides):
+    def _make(packages=(), **overrides):
         data_dir = overrides.pop("data_dir", tmp_path / "data")
+        for folder in packages:  # folder packages live in <data_dir>/packages
+            shutil.copytree(folder, Path(data_dir) / "packages" / Path(folder).name, dirs_exist_ok=True)
         config = load_config(data_dir, **overrides)
         app = create_app(config)
         app.config["TESTING"] = True
@@ -31,7 +36,7 @@ def make_app(tmp_path):
 
 @pytest.fixture
 def app(make_app):
-    return make_app()
+    return make_app(packages=[HELLO])
 
 
 @pytest.fixture
@@ -76,3 +81,18 @@ def logged_in(app, accounts):
         return client, csrf
 
     return _login
+
+
+@pytest.fixture
+def accounts_for():
+    """Users and tokens per role for an app made inside a test (make_app with options)."""
+
+    def _make(app):
+        st = app.extensions[EXTENSION]
+        made = {}
+        for role in ROLES:
+            user = users.create_user(st.db, role, PASSWORD, role)
+            made[role], _ = tokens.create(st.db, user["id"], role, "test")
+        return made
+
+    return _make

@@ -17,6 +17,7 @@ class Database:
         self.engine = create_engine(url, pool_pre_ping=not self.is_sqlite)
         if self.is_sqlite:
             event.listen(self.engine, "connect", _sqlite_pragmas)
+            event.listen(self.engine, "begin", _sqlite_begin)
 
     @contextmanager
     def transaction(self) -> Iterator[Connection]:
@@ -35,6 +36,15 @@ def _sqlite_pragmas(dbapi_conn, _record) -> None:
     cur.execute("PRAGMA foreign_keys=ON")
     cur.execute("PRAGMA busy_timeout=5000")
     cur.close()
+    # Let SQLAlchemy, not the sqlite3 module, open transactions, so DDL (migrations) is
+    # transactional too (the SQLAlchemy pysqlite recipe).
+    dbapi_conn.isolation_level = None
+
+
+def _sqlite_begin(conn) -> None:
+    # IMMEDIATE takes the write lock up front: concurrent writers wait (busy_timeout) instead
+    # of failing when a read-then-write transaction tries to upgrade its lock.
+    conn.exec_driver_sql("BEGIN IMMEDIATE")
 
 
 def now() -> float:

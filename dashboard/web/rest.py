@@ -45,19 +45,23 @@ class Operation:
     tags: list[str] = field(default_factory=list)
     description: str = ""
 
+    def __post_init__(self):  # built once per route, not per request
+        self.body_adapter = TypeAdapter(self.body) if self.body is not None else None
+        self.response_adapter = TypeAdapter(self.response) if self.response is not None else None
+
 
 def validation_details(exc: ValidationError) -> list[dict]:
     return [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
 
 
-def _parse_body(model: type[BaseModel]) -> BaseModel:
+def _parse_body(adapter: TypeAdapter) -> Any:
     if not request.is_json:
         raise ApiError(415, "unsupported_media_type", "send the body as application/json")
     data = request.get_json(silent=True)
     if data is None:
         raise ApiError(400, "malformed_json", "the request body is not valid JSON")
     try:
-        return model.model_validate(data)
+        return adapter.validate_python(data)
     except ValidationError as exc:
         raise ApiError(422, "invalid_body", "the request body is invalid", validation_details(exc)) from exc
 
@@ -77,8 +81,9 @@ def _render(result: Any, op: Operation) -> Response:
         result, status = result
     if status == 204:
         return Response(status=204)
-    if op.response is not None:
-        result = TypeAdapter(op.response).dump_python(result, mode="json")
+    if op.response is not None:  # validating the output keeps the OpenAPI document truthful
+        adapter = op.response_adapter
+        result = adapter.dump_python(adapter.validate_python(result), mode="json", by_alias=True)
     elif isinstance(result, BaseModel):
         result = result.model_dump(mode="json")
     resp = jsonify(result)
@@ -104,7 +109,7 @@ class ApiBlueprint(Blueprint):
             @functools.wraps(fn)
             def view(**kwargs):
                 if body is not None:
-                    kwargs["body"] = _parse_body(body)
+                    kwargs["body"] = _parse_body(op.body_adapter)
                 if query is not None:
                     kwargs["query"] = _parse_query(query)
                 return _render(fn(**kwargs), op)

@@ -1,0 +1,88 @@
+"""Package loading: good, invalid, crashing, incompatible, condition false, folder, safe mode."""
+
+from conftest import BROKEN, HELLO, login
+
+from dashboard.state import EXTENSION
+
+
+def states(app):
+    return {p["id"]: p for p in app.extensions[EXTENSION].registry.all_described()}
+
+
+def test_folder_package_contributes_page_api_static_settings(app, logged_in):
+    client, csrf = logged_in("viewer")
+    page = client.get("/hello/greeting")
+    assert page.status_code == 200
+    assert "Hello from a package" in page.get_data(as_text=True)
+    resp = client.post("/api/hello/greeting", json={"name": "Ada"}, headers={"X-CSRFToken": csrf})
+    assert resp.status_code == 200 and resp.json == {"text": "Hello, Ada."}
+    js = client.get("/static/pkg/hello/hello.js")
+    assert js.status_code == 200 and b"dashboard.api" in js.data
+    assert states(app)["hello"]["source"] == "folder"
+
+
+def test_package_settings_change_applies_at_once_and_persists(app, accounts):
+    client = app.test_client()
+    admin = {"Authorization": f"Bearer {accounts['admin']}"}
+    resp = client.put("/api/core/settings/hello", json={"greeting": "Moin", "excited": True}, headers=admin)
+    assert resp.status_code == 200, resp.json
+    greet = client.post("/api/hello/greeting", json={"name": "Ada"}, headers=admin)
+    assert greet.json == {"text": "Moin, Ada!"}
+    settings_file = app.extensions[EXTENSION].config.settings_file
+    assert 'greeting = "Moin"' in settings_file.read_text()
+    bad = client.put("/api/core/settings/hello", json={"greeting": "x" * 41}, headers=admin)
+    assert bad.status_code == 422 and bad.json["error"]["code"] == "invalid_settings"
+    assert 'greeting = "Moin"' in settings_file.read_text()  # nothing lost
+
+
+def test_broken_packages_are_disabled_and_reported_app_still_starts(make_app, accounts_for):
+    app = make_app(packages=[HELLO, *sorted(BROKEN.iterdir())])
+    found = states(app)
+    assert found["hello"]["state"] == "active"
+    assert found["bad_manifest"]["state"] == "error" and "invalid manifest" in found["bad_manifest"]["error"]
+    assert found["crashing"]["state"] == "error" and "setup exploded on purpose" in found["crashing"]["error"]
+    assert found["importerror"]["state"] == "error" and "module_that_does_not_exist" in found["importerror"]["error"]
+    assert found["future"]["state"] == "error" and "incompatible" in found["future"]["error"]
+    assert found["hidden"]["state"] == "active"
+    # the crashing package's blueprint was not mounted; its page is not served
+    tokens = accounts_for(app)
+    client = app.test_client()
+    headers = {"Authorization": f"Bearer {tokens['admin']}"}
+    assert client.get("/crashing/main", headers=headers).status_code == 404
+    # the admin Packages page shows the errors
+    page = client.get("/core/packages", headers=headers).get_data(as_text=True)
+    assert "setup exploded on purpose" in page and "invalid manifest" in page
+
+
+def test_condition_false_hides_page_and_menu(make_app, accounts_for):
+    app = make_app(packages=[BROKEN / "hidden"])
+    tokens = accounts_for(app)
+    client = app.test_client()
+    headers = {"Authorization": f"Bearer {tokens['viewer']}"}
+    home = client.get("/", headers=headers).get_data(as_text=True)
+    assert "Hidden page" not in home
+    resp = client.get("/hidden/main", headers=headers)
+    assert resp.status_code == 404 and "hidden.never" in resp.json["error"]["message"]
+
+
+def test_safe_mode_loads_bundled_packages_only(make_app):
+    app = make_app(packages=[HELLO], safe_mode=True)
+    assert set(states(app)) == {"core"}
+
+
+def test_disable_and_enable_package_at_runtime(app, accounts):
+    client = app.test_client()
+    admin = {"Authorization": f"Bearer {accounts['admin']}"}
+    viewer = {"Authorization": f"Bearer {accounts['viewer']}"}
+    assert client.post("/api/core/packages/hello/disable", headers=admin).json["state"] == "disabled"
+    assert client.get("/hello/greeting", headers=viewer).status_code == 404
+    assert client.post("/api/hello/greeting", json={"name": "A"}, headers=viewer).status_code == 404
+    resp = client.post("/api/core/packages/hello/enable", headers=admin)
+    assert resp.json == {"id": "hello", "state": "active", "restart_required": False}
+    assert client.get("/hello/greeting", headers=viewer).status_code == 200
+    assert client.post("/api/core/packages/core/disable", headers=admin).status_code == 409
+
+
+def test_disabled_in_settings_is_not_loaded(make_app):
+    app = make_app(packages=[HELLO], disabled_packages=["hello"])
+    assert states(app)["hello"]["state"] == "disabled"

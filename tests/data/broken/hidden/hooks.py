@@ -1,0 +1,6 @@
+from dashboard.api import hookimpl
+
+
+@hookimpl
+def dashboard_conditions(package):
+    return {"hidden.never": lambda: False}
