@@ -96,3 +96,35 @@ def accounts_for():
         return made
 
     return _make
+
+
+@pytest.fixture
+def live_server(tmp_path):
+    """A real dashboard process with the example package, on a free loopback port."""
+    from servers import LiveServer
+
+    started = []
+
+    def _start(*args, packages=(HELLO,), settings: str = "", **kw):
+        data_dir = tmp_path / f"live{len(started)}"
+        for folder in packages:
+            shutil.copytree(folder, data_dir / "packages" / Path(folder).name)
+        if settings:
+            data_dir.mkdir(parents=True, exist_ok=True)
+            (data_dir / "settings.toml").write_text(settings)
+        server = LiveServer(data_dir, *args, **kw)
+        started.append(server)
+        return server
+
+    yield _start
+    for server in started:
+        server.stop()
+
+
+def cli(*args: str, data_dir, input: str | None = None):
+    """Run the real ``dashboard`` console script."""
+    import subprocess
+    import sys
+
+    return subprocess.run([str(Path(sys.executable).parent / "dashboard"), *args, "--data-dir", str(data_dir)],
+                          input=input, capture_output=True, text=True, timeout=60)
