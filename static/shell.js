@@ -8,13 +8,18 @@
   // --- theme: auto (follows the system), light or dark; remembered per browser -------------
   const root = document.documentElement;
   const themes = ["auto", "light", "dark"];
-  root.dataset.theme = localStorage.getItem("rd-theme") || "auto";
+  // Inside a cross-site iframe the browser may deny storage: then the theme is not remembered.
+  const remembered = {
+    get(key) { try { return window.localStorage.getItem(key); } catch (e) { return null; } },
+    set(key, value) { try { window.localStorage.setItem(key, value); } catch (e) { /* denied */ } },
+  };
+  root.dataset.theme = remembered.get("rd-theme") || "auto";
   document.querySelectorAll(".theme-toggle").forEach((btn) => {
     btn.title = "Theme: " + root.dataset.theme;
     btn.addEventListener("click", () => {
       const next = themes[(themes.indexOf(root.dataset.theme) + 1) % themes.length];
       root.dataset.theme = next;
-      localStorage.setItem("rd-theme", next);
+      remembered.set("rd-theme", next);
       btn.title = "Theme: " + next;
     });
   });

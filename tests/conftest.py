@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 import shutil
 from pathlib import Path
 
@@ -13,11 +12,7 @@ from dashboard.auth import tokens, users
 from dashboard.config import load_config
 from dashboard.state import EXTENSION
 
-ROLES = ["viewer", "operator", "developer", "admin"]
-PASSWORD = "correct horse battery"
-ROOT = Path(__file__).resolve().parent.parent
-HELLO = ROOT / "docs" / "examples" / "hello"
-BROKEN = Path(__file__).resolve().parent / "data" / "broken"
+from helpers import HELLO, PASSWORD, ROLES, csrf_from, login
 
 
 @pytest.fixture
@@ -55,18 +50,6 @@ def accounts(st):
     return made
 
 
-def csrf_from(html: str) -> str:
-    m = re.search(r'name="csrf-token" content="([^"]+)"', html) or re.search(
-        r'name="csrf_token" value="([^"]+)"', html)
-    assert m, "no CSRF token in page"
-    return m.group(1)
-
-
-def login(client, name: str, password: str = PASSWORD):
-    page = client.get("/login")
-    resp = client.post("/login", data={"username": name, "password": password,
-                                       "csrf_token": csrf_from(page.get_data(as_text=True))})
-    return resp
 
 
 @pytest.fixture
@@ -120,11 +103,3 @@ def live_server(tmp_path):
     for server in started:
         server.stop()
 
-
-def cli(*args: str, data_dir, input: str | None = None):
-    """Run the real ``dashboard`` console script."""
-    import subprocess
-    import sys
-
-    return subprocess.run([str(Path(sys.executable).parent / "dashboard"), *args, "--data-dir", str(data_dir)],
-                          input=input, capture_output=True, text=True, timeout=60)

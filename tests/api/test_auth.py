@@ -2,7 +2,7 @@
 
 import time
 
-from conftest import PASSWORD, csrf_from, login
+from helpers import PASSWORD, csrf_from, login
 
 from dashboard.auth import audit, sessions, setup_link, tokens, users
 from dashboard.storage.database import now

@@ -1,7 +1,7 @@
 """The real ``dashboard`` console script."""
 
 import requests
-from conftest import BROKEN, HELLO, PASSWORD, cli
+from helpers import BROKEN, HELLO, PASSWORD, cli
 
 
 def test_users_commands(tmp_path):

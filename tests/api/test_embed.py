@@ -2,7 +2,7 @@
 
 from urllib.parse import parse_qs, urlparse
 
-from conftest import HELLO
+from helpers import HELLO
 from sqlalchemy import update
 
 from dashboard.storage.database import now

@@ -6,7 +6,7 @@ lets the wrong role through, fails here without anyone remembering to add a case
 import re
 
 import pytest
-from conftest import BROKEN, HELLO, ROLES, csrf_from
+from helpers import BROKEN, HELLO, ROLES, csrf_from
 
 from dashboard.auth.permissions import PUBLIC_ENDPOINTS, declared
 from dashboard.state import EXTENSION

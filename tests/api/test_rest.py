@@ -1,7 +1,7 @@
 """REST conventions: JSON errors, bad input, OpenAPI completeness, health, headers."""
 
 import pytest
-from conftest import PASSWORD
+from helpers import PASSWORD
 from openapi_spec_validator import validate
 
 from dashboard.auth import users

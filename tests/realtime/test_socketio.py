@@ -3,7 +3,7 @@
 import pytest
 import requests
 import socketio
-from conftest import PASSWORD, cli
+from helpers import PASSWORD, cli
 
 
 @pytest.fixture
