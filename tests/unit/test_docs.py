@@ -1,0 +1,58 @@
+"""The docs name what the code has: options, settings, manifest fields, hooks, events, routes."""
+
+import re
+
+from helpers import HELLO, ROOT
+
+from dashboard.cms import hookspecs
+from dashboard.cms.manifest import Manifest, Page, Permission
+from dashboard.config import Config
+from dashboard.core_settings import CoreSettings
+
+DOCS = ROOT / "docs"
+
+
+def text(name):
+    return (DOCS / name).read_text()
+
+
+def test_configuration_doc_lists_every_option():
+    doc = text("configuration.md")
+    missing = [f for f in [*Config.model_fields, *CoreSettings.model_fields] if f"`{f}`" not in doc]
+    assert missing == []
+
+
+def test_packages_doc_lists_every_manifest_field_and_hook():
+    doc = text("packages.md")
+    fields = [*Manifest.model_fields, *Page.model_fields, *Permission.model_fields]
+    assert [f for f in fields if f"`{f}`" not in doc] == []
+    hooks = [n for n in dir(hookspecs) if n.startswith("dashboard_")]
+    assert hooks and [h for h in hooks if f"`{h}(" not in doc] == []
+
+
+def test_realtime_doc_lists_every_event(app):
+    from dashboard.state import EXTENSION
+
+    doc = text("realtime.md")
+    socketio = app.extensions[EXTENSION].socketio
+    for ns_name, ns in socketio.server.namespace_handlers.items():
+        assert f"Namespace `{ns_name}`" in doc
+        for event in ns.handlers():
+            assert f"`{event}`" in doc, (ns_name, event)
+
+
+def test_rest_doc_lists_every_core_route(app):
+    doc = text("rest.md")
+    missing = []
+    for rule in app.url_map.iter_rules():
+        if rule.rule.startswith("/api/core/") or rule.rule in ("/healthz", "/api/openapi.json"):
+            path = re.sub(r"<(?:\w+:)?(\w+)>", r"{\1}", rule.rule)
+            for method in rule.methods - {"HEAD", "OPTIONS"}:
+                if f"`{method} {path}`" not in doc:
+                    missing.append(f"{method} {path}")
+    assert missing == []
+
+
+def test_example_package_is_the_one_the_docs_describe():
+    assert (HELLO / "package.toml").is_file()
+    assert "docs/examples/hello" in text("packages.md") or "examples/hello" in text("packages.md")
