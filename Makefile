@@ -12,7 +12,7 @@ TEST_DEBS := chromium
 .PHONY: run test install install-test vendor system-test-deps check-prereqs clean
 
 run: install
-	$(BIN)/dashboard serve --data-dir $(DATA_DIR) --host $(HOST) --port $(PORT)
+	BIN=$(BIN) DATA_DIR=$(DATA_DIR) HOST=$(HOST) PORT=$(PORT) scripts/run-dev.sh
 
 test: install-test
 	$(BIN)/python -m pytest $(PYTEST_ARGS)

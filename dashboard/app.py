@@ -61,6 +61,7 @@ def create_app(config: Config | None = None) -> Flask:
     app.register_blueprint(cms_blueprint)
     st.socketio.on_namespace(CoreNamespace())
 
+    st.robots = _robots(config, st)
     _mount_packages(app, st)
     roles.seed_default_grants(db, registry.default_grants())
 
@@ -76,6 +77,16 @@ def create_app(config: Config | None = None) -> Flask:
         app.wsgi_app = ProxyFix(app.wsgi_app, x_for=pf.x_for, x_proto=pf.x_proto, x_host=pf.x_host,
                                 x_port=pf.x_port, x_prefix=pf.x_prefix)
     return app
+
+
+def _robots(config: Config, st: DashboardState):
+    """Links to the configured robot agents; they connect in the background once started."""
+    from .robots.registry import Robots, read_token
+
+    def changed(link):  # tell every open shell about online/offline
+        st.socketio.emit("robots", st.robots.statuses(), namespace="/")
+
+    return Robots(config.robots, read_token(config.robot_token_file), on_change=changed)
 
 
 def _load_packages(config: Config) -> Registry:
@@ -127,5 +138,6 @@ def _shell_context() -> dict:
         "version": __version__,
         "site_name": st.core_settings().site_name,
         "menu": st.registry.menu_for(current_user, url_for),
+        "robots": st.robots.statuses() if current_user.is_authenticated else [],
         "current_user": current_user,
     }

@@ -58,12 +58,17 @@ def main():
 @click.option("--safe-mode", is_flag=True, default=None, help="Load bundled packages only")
 @click.option("--public-url", default=None, help="Base URL people use, for printed links")
 @click.option("--log-level", type=click.Choice(["debug", "info", "warning", "error"]), default=None)
-def serve(data_dir, host, port, safe_mode, public_url, log_level):
+@click.option("--robot", "robots", multiple=True, metavar="unix:PATH|tcp:HOST:PORT[,more]",
+              help="Robot agent(s) to connect to (repeatable or comma-separated)")
+@click.option("--robot-token-file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="File with the robot link token")
+def serve(data_dir, host, port, safe_mode, public_url, log_level, robots, robot_token_file):
     """Start the dashboard (prints a setup link while no admin exists)."""
     from .server import serve as run
 
+    addresses = [a.strip() for item in robots for a in item.split(",") if a.strip()] or None
     config = _config(data_dir, host=host, port=port, safe_mode=safe_mode, public_url=public_url,
-                     log_level=log_level)
+                     log_level=log_level, robots=addresses, robot_token_file=robot_token_file)
     logging.basicConfig(level=config.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     run(config)
 

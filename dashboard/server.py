@@ -38,12 +38,16 @@ def serve(config: Config) -> None:
         raise SystemExit(0)
 
     signal.signal(signal.SIGTERM, _stop)
+    st.robots.start()
+    for link in st.robots.links:
+        print(f"connecting to robot agent at {link.address}", flush=True)
     try:
         st.socketio.run(app, host=config.host, port=config.port, allow_unsafe_werkzeug=True,
                         log_output=config.log_level == "debug", use_reloader=False)
     except (KeyboardInterrupt, SystemExit):
         pass
     finally:
+        st.robots.stop()
         st.registry.shutdown()
         st.db.dispose()
         print("robot-dashboard stopped", file=sys.stderr, flush=True)

@@ -22,6 +22,7 @@ class DashboardState:
     secret_key: str
     socketio: Any = None
     limiter: Any = None
+    robots: Any = None  # robots.registry.Robots
     extras: dict[str, Any] = field(default_factory=dict)  # robot links etc. added by later parts
 
     def core_settings(self) -> CoreSettings:

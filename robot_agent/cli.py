@@ -1,12 +1,88 @@
-"""``robot-agent``: placeholder until the robot_agent issue lands."""
+"""``robot-agent``: run one robot (simulated or ROS 2) and serve the robot link."""
 
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import ssl
 import sys
+from pathlib import Path
+
+from .safety import Limits
+from .tokens import read_or_create
 
 
-def main() -> int:
-    print("robot-agent is not available yet in this version of robot-dashboard "
-          "(the robot link, simulator and ROS 2 bridge are being built).", file=sys.stderr)
-    return 2
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="robot-agent", description=__doc__)
+    p.add_argument("--backend", choices=["sim", "ros"], default="sim")
+    p.add_argument("--robot", default="duckiebot", help="robot (vehicle) name; the ROS namespace")
+    p.add_argument("--listen", action="append", default=[], metavar="unix:PATH|tcp:HOST:PORT",
+                   help="robot link address (repeatable); default unix:./robot-agent.sock")
+    p.add_argument("--token-file", type=Path, default=None,
+                   help="link token (created with a random token if missing); default next to the socket")
+    p.add_argument("--tls-cert", type=Path, help="certificate for TCP listeners (with --tls-key)")
+    p.add_argument("--tls-key", type=Path)
+    p.add_argument("--map", default="loop", help="sim: a bundled map name (loop, intersections) or a YAML file")
+    p.add_argument("--seed", type=int, default=0, help="sim: random seed (noise)")
+    p.add_argument("--fps", type=float, default=30, help="sim: camera frames per second")
+    p.add_argument("--deadman", type=float, default=0.5, help="seconds without a command before stopping (max 1)")
+    p.add_argument("--max-speed", type=float, default=0.7, help="m/s")
+    p.add_argument("--max-turn", type=float, default=8.0, help="rad/s")
+    p.add_argument("--aido-fifos", type=Path, help="serve the AIDO agent protocol through FIFOs in this folder")
+    p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
+    return p
+
+
+def make_backend(args):
+    if args.backend == "sim":
+        from .backends.sim.backend import SimBackend
+        from .backends.sim.world import load_map
+
+        return SimBackend(args.robot, load_map(args.map), seed=args.seed, fps=args.fps)
+    from .backends.ros import RosBackend
+
+    return RosBackend(args.robot)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    listen = args.listen or ([] if args.aido_fifos else ["unix:robot-agent.sock"])
+    try:
+        limits = Limits(max_v=args.max_speed, max_omega=args.max_turn, deadman_s=args.deadman)
+        token_file = args.token_file
+        if token_file is None:
+            first_unix = next((a[5:] for a in listen if a.startswith("unix:")), "robot-agent.sock")
+            token_file = Path(first_unix).with_suffix(".token")
+        token = read_or_create(token_file)
+        tls = None
+        if args.tls_cert or args.tls_key:
+            if not (args.tls_cert and args.tls_key):
+                raise ValueError("--tls-cert and --tls-key go together")
+            tls = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+            tls.load_cert_chain(args.tls_cert, args.tls_key)
+        backend = make_backend(args)
+    except (ValueError, OSError) as exc:
+        print(f"robot-agent: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        print(f"robot-agent: the {args.backend} backend is not available: {exc}. "
+              "For ROS 2: pip install 'robot-dashboard[ros]' (or rclpy from apt).", file=sys.stderr)
+        return 2
+
+    from .agent import Agent
+    from .safety import Safety
+
+    agent = Agent(backend, token, Safety(limits))
+    extra = []
+    if args.aido_fifos:
+        from .aido.endpoint import AidoEndpoint
+
+        extra.append(AidoEndpoint(agent, args.aido_fifos, args.robot).run())
+    print(f"robot-agent: link token in {token_file}", flush=True)
+    asyncio.run(agent.run_forever(listen, tls, extra))
+    return 0
 
 
 if __name__ == "__main__":

@@ -131,6 +131,27 @@
     socket.on("connect", () => setStatus("online", "online"));
     socket.on("disconnect", () => setStatus("offline", "offline"));
     socket.on("connect_error", () => setStatus("offline", "offline"));
+    socket.on("robots", (robots) => {
+      const slot = document.getElementById("robot-status");
+      if (!slot || !Array.isArray(robots)) return;
+      slot.replaceChildren(...robots.map((r) => {
+        const el = document.createElement("span");
+        el.className = "status robot";
+        el.dataset.robot = r.name;
+        el.dataset.state = r.status;
+        el.title = "Robot " + r.name + ": " + r.status;
+        const dot = document.createElement("span");
+        dot.className = "dot";
+        const name = document.createElement("span");
+        name.className = "robot-name";
+        name.textContent = r.name;
+        const text = document.createElement("span");
+        text.className = "status-text";
+        text.textContent = " " + r.status;
+        el.append(dot, name, text);
+        return el;
+      }));
+    });
   } else if (status) {
     setStatus("offline", "no realtime library");
   }

@@ -130,6 +130,24 @@ def create_shell_blueprint(limiter) -> Blueprint:
     return bp
 
 
+class Pose(BaseModel):
+    x: float
+    y: float
+    yaw: float
+
+
+class RobotInfo(BaseModel):
+    name: str
+    address: str
+    status: str
+    backend: str | None
+    type: str | None
+    capabilities: list[str]
+    latency_ms: float | None
+    pose: Pose | None
+    error: str | None
+
+
 class Health(BaseModel):
     status: str
     version: str
@@ -153,6 +171,11 @@ def create_meta_api() -> ApiBlueprint:
         failed = len([p for p in st.registry.all_described() if p["state"] == "error"])
         return Health(status="ok" if database == "ok" else "degraded", version=__version__,
                       database=database, packages_active=len(st.registry.active()), packages_failed=failed)
+
+    @api.get("/api/robots", permission="core.view", response=list[RobotInfo],
+             summary="The robots this dashboard knows, with their link status")
+    def robots():
+        return state().robots.statuses()
 
     @api.get("/api/openapi.json", public=True, summary="This OpenAPI 3.1 document")
     def openapi():

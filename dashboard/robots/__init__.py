@@ -1,0 +1,1 @@
+"""The dashboard's side of the robot link: one client per robot agent, and their registry."""

@@ -1,0 +1,285 @@
+"""A robot link client: connects to one agent, keeps connecting with backoff, measures the
+round trip, keeps the newest value of each subscribed stream, and answers calls.
+
+Runs in its own thread; everything it exposes is safe to use from request handlers.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import random
+import socket
+import ssl
+import statistics
+import threading
+import time
+from collections import deque
+from typing import Any, Callable
+
+from robot_agent.link.protocol import (VERSION, Call, ClearEStop, Data, Drive, DriveAck, EStop, Error, Event,
+                                       FrameReader, Hello, Ping, Pong, ProtocolError, Reply, Subscribe,
+                                       Unsubscribe, Welcome, decode_body, encode)
+from robot_agent.link.server import parse_listen
+
+log = logging.getLogger("dashboard.robots")
+PING_PERIOD = 1.0
+BACKOFF = (0.2, 0.5, 1, 2, 4, 8)
+
+
+class LinkError(Exception):
+    pass
+
+
+class RobotLink:
+    def __init__(self, address: str, token: str, client_name: str = "dashboard",
+                 tls: ssl.SSLContext | None = None, on_change: Callable[["RobotLink"], None] | None = None):
+        self.address, self.token, self.client_name, self.tls = address, token, client_name, tls
+        self.kind, self.where = parse_listen(address)
+        self.on_change = on_change or (lambda link: None)
+        self.description: dict[str, Any] = {}
+        self.online = False
+        self.last_error: str | None = None
+        self.rtts: deque[float] = deque(maxlen=60)  # seconds
+        self.offsets: deque[float] = deque(maxlen=60)  # agent clock - dashboard clock, seconds
+        self.latest: dict[str, Data] = {}
+        self.events: deque[Event] = deque(maxlen=100)
+        self._subs: dict[str, list[Callable[[Data], None]]] = {}
+        self._event_listeners: list[Callable[[Event], None]] = []
+        self._acks: dict[int, DriveAck] = {}
+        self._pending: dict[int, tuple[threading.Event, list]] = {}
+        self._ids = itertools.count(1)
+        self._sock: socket.socket | None = None
+        self._send_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # -- public ---------------------------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        return self.description.get("name") or self.address
+
+    def start(self) -> "RobotLink":
+        self._thread = threading.Thread(target=self._run, name=f"robot-link {self.address}", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._close_socket()
+        if self._thread:
+            self._thread.join(timeout=5)
+
+    def wait_online(self, timeout: float = 10) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.online:
+                return True
+            time.sleep(0.02)
+        return self.online
+
+    def latency_ms(self) -> float | None:
+        return round(statistics.median(self.rtts) * 1000, 3) if self.rtts else None
+
+    def clock_offset(self) -> float:
+        """Agent clock minus dashboard clock (s), from the pings (NTP-style midpoint estimate)."""
+        return statistics.median(self.offsets) if self.offsets else 0.0
+
+    def subscribe(self, stream: str, callback: Callable[[Data], None] | None = None) -> None:
+        first = stream not in self._subs
+        listeners = self._subs.setdefault(stream, [])
+        if callback is not None:
+            listeners.append(callback)
+        if first and self.online:
+            self._send(Subscribe(stream=stream))
+
+    def unsubscribe(self, stream: str, callback=None) -> None:
+        listeners = self._subs.get(stream)
+        if listeners is None:
+            return
+        if callback in listeners:
+            listeners.remove(callback)
+        if callback is None or not listeners:
+            self._subs.pop(stream, None)
+            if self.online:
+                self._send(Unsubscribe(stream=stream))
+
+    def on_event(self, callback: Callable[[Event], None]) -> None:
+        self._event_listeners.append(callback)
+
+    def call(self, method: str, params: dict | None = None, timeout: float = 5.0) -> Any:
+        call_id = next(self._ids)
+        done, box = threading.Event(), []
+        self._pending[call_id] = (done, box)
+        try:
+            self._send(Call(id=call_id, method=method, params=params or {}))
+            if not done.wait(timeout):
+                raise LinkError(f"{method}: no answer from {self.name} within {timeout} s")
+        finally:
+            self._pending.pop(call_id, None)
+        reply: Reply = box[0]
+        if reply.error:
+            raise LinkError(f"{method}: {reply.error.get('message', reply.error)}")
+        return reply.result
+
+    def drive(self, v: float, omega: float) -> int:
+        seq = next(self._ids)
+        self._send(Drive(seq=seq, v=float(v), omega=float(omega)))
+        return seq
+
+    def estop(self, reason: str = "") -> None:
+        self._send(EStop(reason=reason[:200]))
+
+    def clear_estop(self) -> None:
+        self._send(ClearEStop())
+
+    def ack(self, seq: int) -> DriveAck | None:
+        return self._acks.get(seq)
+
+    def status(self) -> dict[str, Any]:
+        d = self.description
+        telemetry = self.latest.get("telemetry")
+        pose = telemetry.payload.get("pose") if telemetry and isinstance(telemetry.payload, dict) else None
+        return {"name": self.name, "address": self.address, "status": "online" if self.online else "offline",
+                "backend": d.get("backend"), "type": d.get("type"), "capabilities": d.get("capabilities", []),
+                "latency_ms": self.latency_ms(), "pose": pose, "error": None if self.online else self.last_error}
+
+    # -- the connection thread ------------------------------------------------------------------
+    def _run(self) -> None:
+        attempt = 0
+        while not self._stop.is_set():
+            try:
+                self._connect()
+                attempt = 0
+                self._serve()
+            except (OSError, LinkError, ProtocolError, ssl.SSLError) as exc:
+                self.last_error = str(exc) or type(exc).__name__
+            finally:
+                was_online = self.online
+                self.online = False
+                self._close_socket()
+                for done, box in list(self._pending.values()):
+                    done.set()  # callers see a timeout-like failure
+                if was_online and not self._stop.is_set():
+                    log.warning("robot %s went offline: %s", self.name, self.last_error)
+                if was_online:
+                    self.on_change(self)
+            if self._stop.is_set():
+                break
+            delay = BACKOFF[min(attempt, len(BACKOFF) - 1)] * random.uniform(0.8, 1.2)
+            attempt += 1
+            self._stop.wait(delay)
+
+    def _connect(self) -> None:
+        if self.kind == "unix":
+            sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            sock.settimeout(5)
+            sock.connect(self.where)
+        else:
+            sock = socket.create_connection(self.where, timeout=5)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            if self.tls is not None:
+                sock = self.tls.wrap_socket(sock, server_hostname=self.where[0])
+        self._sock = sock
+        sock.sendall(encode(Hello(version=VERSION, token=self.token, client=self.client_name)))
+        self._reader = FrameReader()
+        welcome = self._read_one(timeout=5)
+        if isinstance(welcome, Error):
+            raise LinkError(f"refused by the agent: {welcome.code}: {welcome.message}")
+        if not isinstance(welcome, Welcome):
+            raise LinkError("the agent did not answer hello with welcome")
+        self.description = welcome.robot
+        self.online = True
+        self.last_error = None
+        for stream in self._subs:
+            self._send(Subscribe(stream=stream))
+        log.info("robot %s online at %s", self.name, self.address)
+        self.on_change(self)
+
+    def _read_one(self, timeout: float):
+        self._sock.settimeout(timeout)
+        while True:
+            data = self._sock.recv(65536)
+            if not data:
+                raise LinkError("the agent closed the connection")
+            bodies = self._reader.feed(data)
+            if bodies:
+                self._leftover = bodies[1:]
+                return decode_body(bodies[0])
+
+    def _serve(self) -> None:
+        self._sock.settimeout(0.25)
+        pending = [decode_body(b) for b in getattr(self, "_leftover", [])]
+        for msg in pending:
+            self._dispatch(msg)
+        next_ping = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_ping:
+                self._send(Ping(id=next(self._ids), sent=time.time()))
+                next_ping = now + PING_PERIOD
+            try:
+                data = self._sock.recv(262144)
+            except socket.timeout:
+                continue
+            if not data:
+                raise LinkError("the agent closed the connection")
+            for body in self._reader.feed(data):
+                try:
+                    self._dispatch(decode_body(body))
+                except ProtocolError as exc:  # a bad message from the agent: report, carry on
+                    log.warning("bad message from %s: %s", self.name, exc.message)
+
+    def _dispatch(self, msg) -> None:
+        if isinstance(msg, Data):
+            self.latest[msg.stream] = msg
+            for callback in list(self._subs.get(msg.stream, ())):
+                try:
+                    callback(msg)
+                except Exception:
+                    log.exception("stream listener for %s failed", msg.stream)
+        elif isinstance(msg, Pong):
+            now = time.time()
+            rtt = now - msg.sent
+            if 0 <= rtt < 60:
+                self.rtts.append(rtt)
+                self.offsets.append(msg.agent_time - (msg.sent + rtt / 2))
+        elif isinstance(msg, DriveAck):
+            self._acks[msg.seq] = msg
+            if len(self._acks) > 200:
+                for seq in sorted(self._acks)[:100]:
+                    self._acks.pop(seq, None)
+        elif isinstance(msg, Reply):
+            waiting = self._pending.get(msg.id)
+            if waiting:
+                waiting[1].append(msg)
+                waiting[0].set()
+        elif isinstance(msg, Event):
+            self.events.append(msg)
+            for callback in list(self._event_listeners):
+                try:
+                    callback(msg)
+                except Exception:
+                    log.exception("event listener failed")
+        elif isinstance(msg, Error):
+            log.warning("agent %s reports %s: %s", self.name, msg.code, msg.message)
+
+    def _send(self, msg) -> None:
+        sock = self._sock
+        if sock is None or not self.online and not isinstance(msg, Hello):
+            raise LinkError(f"robot {self.name} is offline")
+        frame = encode(msg)
+        with self._send_lock:
+            try:
+                sock.sendall(frame)
+            except OSError as exc:
+                raise LinkError(f"robot {self.name}: send failed: {exc}") from exc
+
+    def _close_socket(self) -> None:
+        sock, self._sock = self._sock, None
+        if sock is not None:
+            try:
+                sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+            sock.close()

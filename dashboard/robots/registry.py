@@ -1,0 +1,42 @@
+"""The robots this dashboard knows: one ``RobotLink`` per configured agent address."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Callable
+
+from .link import RobotLink
+
+log = logging.getLogger("dashboard.robots")
+
+
+class Robots:
+    def __init__(self, addresses: list[str], token: str | None, on_change: Callable[[RobotLink], None] | None = None):
+        if addresses and not token:
+            raise ValueError("robots are configured but no robot link token: set robot_token_file")
+        self.links = [RobotLink(a, token or "", "dashboard", on_change=on_change) for a in addresses]
+        for link in self.links:
+            link.subscribe("telemetry")  # pose and measured velocity for every page
+
+    def start(self) -> None:
+        for link in self.links:
+            link.start()
+
+    def stop(self) -> None:
+        for link in self.links:
+            link.stop()
+
+    def get(self, name: str) -> RobotLink | None:
+        return next((link for link in self.links if link.name == name), None)
+
+    def statuses(self) -> list[dict]:
+        return [link.status() for link in self.links]
+
+
+def read_token(path: Path | None) -> str | None:
+    if path is None:
+        return None
+    from robot_agent.tokens import read
+
+    return read(path)

@@ -1,0 +1,49 @@
+"""What every backend provides to the agent."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, Awaitable, Callable
+
+from ..streams import StreamHub
+
+CAMERA_STREAM = "camera/front"
+TELEMETRY_STREAM = "telemetry"
+
+
+class Backend(ABC):
+    kind: str = "?"
+
+    def __init__(self, robot: str):
+        self.robot = robot
+
+    @abstractmethod
+    def describe(self) -> dict[str, Any]:
+        """Robot name, type, capabilities, cameras, sensors, streams (the welcome message)."""
+
+    @abstractmethod
+    async def start(self, hub: StreamHub) -> None:
+        """Start producing streams into ``hub``."""
+
+    @abstractmethod
+    async def stop(self) -> None:
+        """Stop producing; the robot must be stopped by then."""
+
+    @abstractmethod
+    def apply_velocity(self, v: float, omega: float) -> None:
+        """Send the (already safety-checked) velocity to the robot."""
+
+    @abstractmethod
+    def measured(self) -> dict[str, Any]:
+        """Measured velocity {"v", "omega"} and, where known, "pose" {"x", "y", "yaw"}."""
+
+    def set_leds(self, leds: dict[str, Any]) -> None:
+        """LED colours (AIDO commands); optional."""
+
+    def odometry(self) -> dict[str, Any] | None:
+        """Cumulative wheel angles for AIDO observations, where the robot has encoders."""
+        return None
+
+    def calls(self) -> dict[str, Callable[[dict], Awaitable[Any] | Any]]:
+        """Extra RPC methods this backend answers (name -> handler(params))."""
+        return {}

@@ -1,0 +1,1 @@
+"""The simulated Duckiebot: a Duckietown map, differential-drive kinematics, sensors, a camera."""
