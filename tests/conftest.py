@@ -103,3 +103,27 @@ def live_server(tmp_path):
     for server in started:
         server.stop()
 
+
+
+@pytest.fixture
+def agent(tmp_path):
+    """A real simulated robot agent; ``agent.link()`` gives connected dashboard link clients."""
+    from servers import AgentProcess
+
+    from dashboard.robots.link import RobotLink
+
+    proc = AgentProcess(tmp_path / "agent")
+    links = []
+
+    def link(token=None):
+        client = RobotLink(proc.address, token or proc.token)
+        client.subscribe("telemetry")
+        client.start()
+        links.append(client)
+        return client
+
+    proc.link = link
+    yield proc
+    for client in links:
+        client.stop()
+    proc.stop()

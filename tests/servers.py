@@ -70,3 +70,47 @@ class LiveServer:
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait(timeout=5)
+
+
+class AgentProcess:
+    """A real ``robot-agent`` on a Unix socket in its own process group."""
+
+    def __init__(self, folder: Path, *args: str, robot: str = "testbot"):
+        folder.mkdir(parents=True, exist_ok=True)
+        self.socket = folder / "agent.sock"
+        self.token_file = folder / "agent.token"
+        self.address = f"unix:{self.socket}"
+        self.args = ["--backend", "sim", "--robot", robot, "--listen", self.address,
+                     "--token-file", str(self.token_file), *args]
+        self.lines: list[str] = []
+        self.start()
+
+    def start(self):
+        self.proc = subprocess.Popen([str(BIN / "robot-agent"), *self.args], stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        threading.Thread(target=self._read, args=(self.proc,), daemon=True).start()
+        deadline = time.time() + 20
+        while time.time() < deadline:
+            if any(" ready on " in line for line in list(self.lines)):
+                return
+            if self.proc.poll() is not None:
+                raise RuntimeError("robot-agent exited:\n" + "\n".join(self.lines))
+            time.sleep(0.05)
+        raise RuntimeError("robot-agent did not start:\n" + "\n".join(self.lines))
+
+    def _read(self, proc):
+        for line in proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    @property
+    def token(self) -> str:
+        return self.token_file.read_text().strip()
+
+    def stop(self):
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(timeout=5)

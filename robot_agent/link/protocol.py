@@ -74,8 +74,18 @@ class Reply(_Msg):
 
 
 class Subscribe(_Msg):
+    """``window`` > 0: at most that many frames of this stream are in flight until the client
+    acknowledges them (``ack``), so a slow client always gets the newest frame next."""
+
     t: Literal["sub"] = "sub"
     stream: Name
+    window: Annotated[int, Field(ge=0, le=100)] = 0
+
+
+class Ack(_Msg):
+    t: Literal["ack"] = "ack"
+    stream: Name
+    seq: int
 
 
 class Unsubscribe(_Msg):
@@ -138,7 +148,7 @@ class Error(_Msg):
 
 
 Message = Annotated[
-    Union[Hello, Welcome, Ping, Pong, Call, Reply, Subscribe, Unsubscribe, Data, Drive, DriveAck,
+    Union[Hello, Welcome, Ping, Pong, Call, Reply, Subscribe, Ack, Unsubscribe, Data, Drive, DriveAck,
           EStop, ClearEStop, Event, Error],
     Field(discriminator="t"),
 ]

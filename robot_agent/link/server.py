@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .protocol import (VERSION, Call, ClearEStop, Data, Drive, DriveAck, EStop, Error, Event, FrameReader,
+from .protocol import (VERSION, Ack, Call, ClearEStop, Data, Drive, DriveAck, EStop, Error, Event, FrameReader,
                        Hello, Ping, Pong, ProtocolError, Reply, Subscribe, Unsubscribe, Welcome,
                        decode_body, encode)
 
@@ -28,7 +28,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("robot_agent.link")
 HANDSHAKE_TIMEOUT = 5.0
 CONTROL_QUEUE = 256
-SEND_BUFFER = 64 * 1024  # small kernel and transport buffers: dropping follows what the client reads
+SEND_BUFFER = 16 * 1024  # small kernel and transport buffers: dropping follows what the client reads
 MESSAGE_RATE = 400  # messages per second per client, on average
 DRIVE_RATE = 60  # drive commands per second per client
 _ids = itertools.count(1)
@@ -55,6 +55,8 @@ class Session:
         self.client = ""
         self.control: asyncio.Queue[bytes] = asyncio.Queue(CONTROL_QUEUE)
         self.slots: dict[str, bytes] = {}
+        self.windows: dict[str, int] = {}  # stream -> frames allowed in flight (0: no limit)
+        self.inflight: dict[str, int] = {}
         self.wake = asyncio.Event()
         self.closed = False
         self.rate = TokenBucket(MESSAGE_RATE, MESSAGE_RATE)
@@ -85,8 +87,12 @@ class Session:
                 self.writer.write(self.control.get_nowait())
                 await self.writer.drain()
             for stream in list(self.slots):
+                window = self.windows.get(stream, 0)
+                if window and self.inflight.get(stream, 0) >= window:
+                    continue  # the slot keeps only the newest frame until the client acks
                 frame = self.slots.pop(stream, None)
                 if frame is not None:
+                    self.inflight[stream] = self.inflight.get(stream, 0) + 1
                     self.writer.write(frame)
                     await self.writer.drain()  # waits while the client is behind
                 if not self.control.empty():
@@ -199,8 +205,12 @@ class Session:
             decision = agent.drive(self.id, msg.v, msg.omega)
             self.send(DriveAck(seq=msg.seq, v=decision.v, omega=decision.omega, at=time.time(), held=decision.held))
         elif isinstance(msg, Subscribe):
+            self.windows[msg.stream], self.inflight[msg.stream] = msg.window, 0
             if not agent.hub.subscribe(msg.stream, self):
                 self.send(Error(code="unknown_stream", message=f"no stream {msg.stream!r}"))
+        elif isinstance(msg, Ack):
+            self.inflight[msg.stream] = max(0, self.inflight.get(msg.stream, 0) - 1)
+            self.wake.set()
         elif isinstance(msg, Unsubscribe):
             agent.hub.unsubscribe(msg.stream, self)
             self.slots.pop(msg.stream, None)
