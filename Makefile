@@ -43,7 +43,15 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 
 install: vendor $(VENV)/.installed
 
-install-test: vendor system-test-deps $(VENV)/.installed-test
+# The real AIDO peers (agent wrapper and protocols), in their own environment as in a challenge.
+AIDO_VENV := .venv-aido
+$(AIDO_VENV)/.installed: | check-prereqs
+	$(PYTHON) -m venv $(AIDO_VENV)
+	$(AIDO_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(AIDO_VENV)/bin/python -m pip install --quiet zuper-nodes-z6 aido-protocols-daffy
+	touch $@
+
+install-test: vendor system-test-deps $(VENV)/.installed-test $(AIDO_VENV)/.installed
 
 # As root on Debian/Ubuntu, install what the tests drive for real when it is missing.
 system-test-deps:
@@ -56,4 +64,4 @@ system-test-deps:
 	fi
 
 clean:
-	rm -rf $(VENV) node_modules static/vendor build dist *.egg-info
+	rm -rf $(VENV) $(AIDO_VENV) node_modules static/vendor build dist *.egg-info

@@ -30,6 +30,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--max-speed", type=float, default=0.7, help="m/s")
     p.add_argument("--max-turn", type=float, default=8.0, help="rad/s")
     p.add_argument("--aido-fifos", type=Path, help="serve the AIDO agent protocol through FIFOs in this folder")
+    p.add_argument("--aido-steps", type=int, default=0, help="AIDO: steps per episode (0: until the agent leaves)")
+    p.add_argument("--aido-episodes", type=int, default=1, help="AIDO: episodes per attached agent")
+    p.add_argument("--aido-timeout", type=float, default=5.0, help="AIDO: seconds to wait for each answer")
     p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
     return p
 
@@ -79,7 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.aido_fifos:
         from .aido.endpoint import AidoEndpoint
 
-        extra.append(AidoEndpoint(agent, args.aido_fifos, args.robot).run())
+        extra.append(AidoEndpoint(agent, args.aido_fifos, args.robot, steps=args.aido_steps,
+                                  episodes=args.aido_episodes, step_timeout=args.aido_timeout,
+                                  seed=args.seed).run())
     print(f"robot-agent: link token in {token_file}", flush=True)
     asyncio.run(agent.run_forever(listen, tls, extra))
     return 0

@@ -1,0 +1,1 @@
+"""The robot side of the AIDO agent protocol, so unmodified AIDO agents can drive the robot."""

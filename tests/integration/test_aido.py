@@ -1,0 +1,126 @@
+"""Unmodified AIDO agents (the real zuper-nodes-z6 wrapper and aido-protocols-daffy, in their own
+environment, .venv-aido, made by `make test`) drive the simulated robot through the FIFOs."""
+
+import os
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from helpers import ROOT
+from servers import AgentProcess
+
+from robot_agent.aido.endpoint import read_log
+from robot_agent.aido.replay import replay
+
+AIDO_PYTHON = ROOT / ".venv-aido" / "bin" / "python"
+AGENTS = ROOT / "tests" / "data" / "aido"
+
+
+@pytest.fixture(scope="module")
+def aido_python():
+    if not AIDO_PYTHON.exists():
+        pytest.fail("the AIDO peers are not installed: run `make test` (it creates .venv-aido)")
+    return str(AIDO_PYTHON)
+
+
+def run_agent(python, script, fifos, robot="db", *args, timeout=90):
+    env = {**os.environ, "AIDONODE_DATA_IN": str(fifos / f"{robot}-in"),
+           "AIDONODE_DATA_OUT": f"fifo:{fifos / f'{robot}-out'}"}
+    env.pop("PYTHONPATH", None)
+    return subprocess.run([python, str(AGENTS / script), *args], env=env, capture_output=True, text=True,
+                          timeout=timeout, cwd=fifos)
+
+
+def pose(link):
+    return link.latest["telemetry"].payload["pose"]
+
+
+def wait_for(predicate, timeout=5.0):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.fixture
+def aido_robot(tmp_path):
+    fifos = tmp_path / "fifos"
+    proc = AgentProcess(tmp_path / "agent", "--aido-fifos", str(fifos), "--aido-steps", "100",
+                        "--aido-timeout", "3", robot="db")
+    from dashboard.robots.link import RobotLink
+
+    link = RobotLink(proc.address, proc.token)
+    link.subscribe("telemetry")
+    link.start()
+    assert link.wait_online() and wait_for(lambda: "telemetry" in link.latest)
+    yield proc, link, fifos
+    link.stop()
+    proc.stop()
+
+
+def episodes(proc):
+    return [line for line in proc.lines if "AIDO episode" in line]
+
+
+def test_unmodified_agent_drives_the_robot_for_100_steps_and_the_log_replays(aido_python, aido_robot):
+    proc, link, fifos = aido_robot
+    start = link.latest["telemetry"].payload["encoders"]
+    result = run_agent(aido_python, "agent.py", fifos)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert wait_for(lambda: episodes(proc), timeout=10)
+    assert "100 steps, completed" in episodes(proc)[0]
+    end = link.latest["telemetry"].payload["encoders"]
+    driven = (end["axis_left_rad"] + end["axis_right_rad"] - start["axis_left_rad"] - start["axis_right_rad"]) / 2 * 0.0318
+    assert driven > 0.5, driven  # about 0.2 m/s for 5 s
+    assert wait_for(lambda: link.latest["telemetry"].payload["velocity"]["v"] == 0.0)  # and stopped
+    logs = sorted((fifos / "logs").glob("*.cbor"))
+    assert len(logs) == 1
+    envelopes = read_log(logs[0])
+    counts = Counter(e["topic"] for e in envelopes)
+    assert counts["observations"] == 100 and counts["get_commands"] == 100 and counts["commands"] == 100
+    assert all("z2" in e["compat"] for e in envelopes)
+    first_obs = next(e for e in envelopes if e["topic"] == "observations")["data"]
+    assert first_obs["camera"]["jpg_data"][:2] == b"\xff\xd8" and first_obs["odometry"]["timestamp"] > 0
+    # replay the log into a fresh run of the same agent: it answers exactly the same commands
+    replayer = subprocess.Popen(
+        [aido_python, str(AGENTS / "agent.py")], cwd=fifos, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        env={**os.environ, "AIDONODE_DATA_IN": str(fifos / "rp-in"), "AIDONODE_DATA_OUT": f"fifo:{fifos / 'rp-out'}"})
+    try:
+        outcome = replay(logs[0], fifos, "rp")
+    finally:
+        replayer.wait(timeout=30)
+    assert len(outcome["replayed"]) == 100 and outcome["same"]
+
+
+def test_misbehaving_agents_stop_the_robot_and_the_next_agent_is_served(aido_python, aido_robot):
+    proc, link, fifos = aido_robot
+    garbage = subprocess.Popen([sys.executable, str(AGENTS / "bad_agent.py"), "garbage"], cwd=fifos,
+                               env={**os.environ, "AIDONODE_DATA_IN": str(fifos / "db-in"),
+                                    "AIDONODE_DATA_OUT": f"fifo:{fifos / 'db-out'}"})
+    try:
+        assert wait_for(lambda: any("protocol violation" in l for l in proc.lines), timeout=15)
+    finally:
+        garbage.kill()
+        garbage.wait()
+    silent = subprocess.Popen([sys.executable, str(AGENTS / "bad_agent.py"), "silent"], cwd=fifos,
+                              env={**os.environ, "AIDONODE_DATA_IN": str(fifos / "db-in"),
+                                   "AIDONODE_DATA_OUT": f"fifo:{fifos / 'db-out'}"})
+    try:
+        assert wait_for(lambda: any("did not answer in time" in l for l in proc.lines), timeout=25)
+    finally:
+        silent.kill()
+        silent.wait()
+    aborting = run_agent(aido_python, "aborting_agent.py", fifos)
+    text = "\n".join(proc.lines)
+    assert "the agent aborted" in text and "the learner's code has a bug" in text
+    assert link.latest["telemetry"].payload["velocity"]["v"] == 0.0
+    assert proc.proc.poll() is None  # the agent process is fine
+    good = run_agent(aido_python, "agent.py", fifos)
+    assert good.returncode == 0
+    assert wait_for(lambda: any("100 steps, completed" in l for l in episodes(proc)), timeout=10)
+    del aborting
