@@ -29,6 +29,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--deadman", type=float, default=0.5, help="seconds without a command before stopping (max 1)")
     p.add_argument("--max-speed", type=float, default=0.7, help="m/s")
     p.add_argument("--max-turn", type=float, default=8.0, help="rad/s")
+    p.add_argument("--ros-camera-topic", default="camera_node/image/compressed",
+                   help="ros: CompressedImage topic, relative to the robot's namespace")
+    p.add_argument("--ros-cmd-topic", default="car_cmd_switch_node/cmd", help="ros: velocity command topic")
+    p.add_argument("--ros-cmd-type", choices=["twist_stamped", "twist"], default="twist_stamped")
     p.add_argument("--aido-fifos", type=Path, help="serve the AIDO agent protocol through FIFOs in this folder")
     p.add_argument("--aido-steps", type=int, default=0, help="AIDO: steps per episode (0: until the agent leaves)")
     p.add_argument("--aido-episodes", type=int, default=1, help="AIDO: episodes per attached agent")
@@ -43,9 +47,9 @@ def make_backend(args):
         from .backends.sim.world import load_map
 
         return SimBackend(args.robot, load_map(args.map), seed=args.seed, fps=args.fps)
-    from .backends.ros import RosBackend
+    from .backends.ros import RosBackend, RosTopics
 
-    return RosBackend(args.robot)
+    return RosBackend(args.robot, RosTopics(args.ros_camera_topic, args.ros_cmd_topic, args.ros_cmd_type))
 
 
 def main(argv: list[str] | None = None) -> int:

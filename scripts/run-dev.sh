@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# `make run`: the simulated robot's agent and a dashboard connected to it over a Unix socket.
-# The agent runs in its own process group and is ended with the dashboard.
+# `make run` (and the Docker image): a robot agent and a dashboard connected to it over a Unix
+# socket. BACKEND=sim (default) or ros. The agent runs in its own process group and is ended
+# with the dashboard.
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
 DATA_DIR=${DATA_DIR:-.data}
@@ -8,11 +9,12 @@ HOST=${HOST:-127.0.0.1}
 PORT=${PORT:-8000}
 ROBOT=${ROBOT:-duckiebot}
 MAP=${MAP:-loop}
+BACKEND=${BACKEND:-sim}
 mkdir -p "$DATA_DIR"
 SOCK="$DATA_DIR/agent.sock"
 TOKEN="$DATA_DIR/agent.token"
 
-setsid "$BIN/robot-agent" --backend sim --robot "$ROBOT" --map "$MAP" \
+setsid "$BIN/robot-agent" --backend "$BACKEND" --robot "$ROBOT" --map "$MAP" \
   --listen "unix:$SOCK" --token-file "$TOKEN" --log-level warning &
 AGENT=$!
 stop_agent() { kill -TERM -- "-$AGENT" 2>/dev/null || true; wait "$AGENT" 2>/dev/null || true; }

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Build the robot image against a locally made Debian base (no image registry is reachable
+# here) with a loopback-only Docker engine, start it, and check /healthz. Prints timings.
+# Needs root, docker.io and debootstrap (apt-get install -y docker.io debootstrap), and `make vendor`.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+work=$(mktemp -d /tmp/rd-docker-XXXX)
+port=${PORT:-18765}
+export DOCKER_HOST
+DOCKER_HOST=$(scripts/dockerd-loopback "$work/engine")
+cleanup() {
+  docker rm -f rd-image-check >/dev/null 2>&1 || true
+  [ -f "$work/engine/dockerd.pid" ] && kill "$(cat "$work/engine/dockerd.pid")" 2>/dev/null || true
+  sleep 2
+  rm -rf "$work"
+}
+trap cleanup EXIT
+t0=$(date +%s)
+if ! docker image inspect local/bookworm >/dev/null 2>&1; then
+  debootstrap --variant=minbase bookworm "$work/rootfs" >"$work/debootstrap.log" 2>&1
+  tar -C "$work/rootfs" -c . | docker import - local/bookworm >/dev/null
+fi
+t1=$(date +%s)
+docker build --network host --build-arg BASE=local/bookworm --build-arg ROS_FROM=pip \
+  -t robot-dashboard:check . >"$work/build.log" 2>&1 || { tail -40 "$work/build.log"; exit 1; }
+t2=$(date +%s)
+docker run -d --name rd-image-check --network host -e PORT="$port" -e BACKEND=sim robot-dashboard:check >/dev/null
+ok=""
+for _ in $(seq 1 60); do
+  if curl -fsS "http://127.0.0.1:$port/healthz" >"$work/health.json" 2>/dev/null; then ok=1; break; fi
+  sleep 1
+done
+t3=$(date +%s)
+docker logs rd-image-check 2>&1 | tail -5
+[ -n "$ok" ] || { echo "the container did not answer /healthz"; exit 1; }
+echo "healthz: $(cat "$work/health.json")"
+echo "user: $(docker exec rd-image-check id -un)"
+echo "base image: $((t1 - t0)) s, build: $((t2 - t1)) s, start to healthy: $((t3 - t2)) s"
+echo "image size: $(docker image inspect robot-dashboard:check --format '{{.Size}}') bytes"
