@@ -10,15 +10,23 @@ export DOCKER_HOST
 DOCKER_HOST=$(scripts/dockerd-loopback "$work/engine")
 cleanup() {
   docker rm -f rd-image-check >/dev/null 2>&1 || true
-  [ -f "$work/engine/dockerd.pid" ] && kill "$(cat "$work/engine/dockerd.pid")" 2>/dev/null || true
-  sleep 2
+  if [ -f "$work/engine/dockerd.pid" ]; then
+    pid=$(cat "$work/engine/dockerd.pid"); kill "$pid" 2>/dev/null || true
+    for _ in $(seq 1 100); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+  fi
+  umount "$work/engine/exec/netns/default" 2>/dev/null || true
   rm -rf "$work"
 }
 trap cleanup EXIT
 t0=$(date +%s)
 if ! docker image inspect local/bookworm >/dev/null 2>&1; then
   debootstrap --variant=minbase bookworm "$work/rootfs" >"$work/debootstrap.log" 2>&1
-  tar -C "$work/rootfs" -c . | docker import - local/bookworm >/dev/null
+  # This machine reaches the registries through a TLS-inspecting egress: the local base trusts
+  # the same extra CAs as the host (they are installed when the image installs ca-certificates).
+  mkdir -p "$work/rootfs/usr/local/share/ca-certificates"
+  cp /usr/local/share/ca-certificates/*.crt "$work/rootfs/usr/local/share/ca-certificates/" 2>/dev/null || true
+  tar -C "$work/rootfs" -c . | docker import \
+    --change "ENV PIP_CERT=/etc/ssl/certs/ca-certificates.crt" - local/bookworm >/dev/null
 fi
 t1=$(date +%s)
 docker build --network host --build-arg BASE=local/bookworm --build-arg ROS_FROM=pip \

@@ -86,7 +86,7 @@ def _robots(config: Config, st: DashboardState):
     def changed(link):  # tell every open shell about online/offline
         st.socketio.emit("robots", st.robots.statuses(), namespace="/")
 
-    return Robots(config.robots, read_token(config.robot_token_file), on_change=changed)
+    return Robots(config.robots, read_token(config.robot_token_file), on_change=changed, tls_ca=config.robot_tls_ca)
 
 
 def _load_packages(config: Config) -> Registry:

@@ -69,6 +69,7 @@ class Config(BaseSettings):
     packages: dict[str, dict[str, Any]] = Field(default_factory=dict)
     robots: list[str] = Field(default_factory=list, description="Robot agent link addresses")
     robot_token_file: Path | None = None
+    robot_tls_ca: Path | None = Field(None, description="CA certificate: TCP robot links use TLS and verify the agent")
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 
     @property

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import ssl
 from pathlib import Path
 from typing import Callable
 
@@ -12,10 +13,13 @@ log = logging.getLogger("dashboard.robots")
 
 
 class Robots:
-    def __init__(self, addresses: list[str], token: str | None, on_change: Callable[[RobotLink], None] | None = None):
+    def __init__(self, addresses: list[str], token: str | None, on_change: Callable[[RobotLink], None] | None = None,
+                 tls_ca: Path | None = None):
         if addresses and not token:
             raise ValueError("robots are configured but no robot link token: set robot_token_file")
-        self.links = [RobotLink(a, token or "", "dashboard", on_change=on_change) for a in addresses]
+        tls = ssl.create_default_context(cafile=str(tls_ca)) if tls_ca else None
+        self.links = [RobotLink(a, token or "", "dashboard", tls=tls if a.startswith("tcp:") else None,
+                                on_change=on_change) for a in addresses]
         for link in self.links:
             link.subscribe("telemetry")  # pose and measured velocity for every page
 

@@ -86,3 +86,28 @@ def test_disable_and_enable_package_at_runtime(app, accounts):
 def test_disabled_in_settings_is_not_loaded(make_app):
     app = make_app(packages=[HELLO], disabled_packages=["hello"])
     assert states(app)["hello"]["state"] == "disabled"
+
+
+def test_installed_distribution_package_via_entry_point(make_app, tmp_path, monkeypatch, accounts_for):
+    """A package shipped in an installed distribution, found through the entry point group."""
+    import shutil
+    import sys
+
+    site = tmp_path / "site"
+    module_dir = site / "hello_dist"
+    shutil.copytree(HELLO, module_dir)
+    (module_dir / "__init__.py").write_text("")
+    dist = site / "hello_dist-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: hello-dist\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[robot_dashboard.packages]\nhello = hello_dist.hooks\n")
+    monkeypatch.syspath_prepend(str(site))
+    app = make_app()
+    found = states(app)
+    assert found["hello"]["source"] == "installed" and found["hello"]["state"] == "active"
+    tokens = accounts_for(app)
+    resp = app.test_client().post("/api/hello/greeting", json={"name": "Ada"},
+                                  headers={"Authorization": f"Bearer {tokens['viewer']}"})
+    assert resp.json == {"text": "Hello, Ada."}
+    for name in [m for m in sys.modules if m.startswith("hello_dist")]:
+        del sys.modules[name]

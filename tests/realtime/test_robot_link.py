@@ -259,3 +259,60 @@ def test_reconnects_after_the_agent_restarts(agent):
     agent.start()
     assert link.wait_online(timeout=15)
     assert link.call("describe")["name"] == "testbot"
+
+
+def test_tcp_link_with_tls(tmp_path):
+    import ssl
+    import subprocess
+
+    from servers import AgentProcess, free_port
+
+    from dashboard.robots.link import RobotLink
+
+    cert, key = tmp_path / "agent.crt", tmp_path / "agent.key"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=127.0.0.1",
+                    "-addext", "subjectAltName=IP:127.0.0.1", "-keyout", str(key), "-out", str(cert)],
+                   check=True, capture_output=True)
+    port = free_port()
+    proc = AgentProcess(tmp_path / "agent", "--listen", f"tcp:127.0.0.1:{port}", "--tls-cert", str(cert),
+                        "--tls-key", str(key))
+    links = []
+    try:
+        trusted = RobotLink(f"tcp:127.0.0.1:{port}", proc.token, tls=ssl.create_default_context(cafile=str(cert)))
+        plain = RobotLink(f"tcp:127.0.0.1:{port}", proc.token)
+        untrusting = RobotLink(f"tcp:127.0.0.1:{port}", proc.token, tls=ssl.create_default_context())
+        links = [trusted.start(), plain.start(), untrusting.start()]
+        assert trusted.wait_online(10) and trusted.call("describe")["name"] == "testbot"
+        time.sleep(1)
+        assert not plain.online and not untrusting.online
+        assert "CERTIFICATE_VERIFY_FAILED" in (untrusting.last_error or "")
+    finally:
+        for link in links:
+            link.stop()
+        proc.stop()
+
+
+def test_dashboard_lists_several_robots(tmp_path, make_app, accounts_for):
+    from servers import AgentProcess
+
+    a = AgentProcess(tmp_path / "a", robot="alpha")
+    token = a.token
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "agent.token").write_text(token)  # one token for the lab's agents
+    b = AgentProcess(tmp_path / "b", robot="bravo")
+    try:
+        app = make_app(robots=[a.address, b.address], robot_token_file=a.token_file)
+        st = app.extensions["robot_dashboard"]
+        st.robots.start()
+        assert wait_for(lambda: all(link.online for link in st.robots.links), timeout=10)
+        assert wait_for(lambda: all(r["pose"] for r in st.robots.statuses()), timeout=5)
+        tokens = accounts_for(app)
+        listed = app.test_client().get("/api/robots", headers={"Authorization": f"Bearer {tokens['viewer']}"}).json
+        assert sorted(r["name"] for r in listed) == ["alpha", "bravo"]
+        assert all(r["status"] == "online" and r["backend"] == "sim" for r in listed)
+        b.stop()
+        assert wait_for(lambda: any(r["status"] == "offline" for r in st.robots.statuses()), timeout=5)
+        st.robots.stop()
+    finally:
+        a.stop()
+        b.stop()
