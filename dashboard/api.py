@@ -7,7 +7,7 @@ from .auth.permissions import AccessDenied, check, public, require
 from .cms.hookspecs import hookimpl
 from .cms.package import Package, PackageError
 from .storage import Migration
-from .web.realtime import PackageNamespace, socket_principal
+from .web.realtime import PackageNamespace, socket_principal, still_valid
 from .web.rest import ApiBlueprint, ApiError, ApiModel, not_found
 
 
@@ -24,5 +24,5 @@ def audit(action: str, target: str = "", *, ok: bool = True, **detail) -> None:
 __all__ = [
     "AccessDenied", "ApiBlueprint", "ApiError", "ApiModel", "Migration", "Package", "PackageError",
     "PackageNamespace", "audit", "check", "current_principal", "hookimpl", "not_found", "public",
-    "require", "socket_principal",
+    "require", "socket_principal", "still_valid",
 ]

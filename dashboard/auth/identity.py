@@ -55,7 +55,7 @@ def principal_for_credential(credential: str) -> Principal | None:
             return None
         perms = _intersect(_role_permissions(row["role"]), _role_permissions(row["user_role"]), universe)
         return Principal(kind="token", name=row["user"], role=row["role"], display_name=row["display_name"],
-                         permissions=perms, user_id=row["user_id"], token_id=row["id"])
+                         permissions=perms, user_id=row["user_id"], token_id=row["id"], credential=credential)
     if credential.startswith(embed_links.PREFIX):
         link = embed_links.resolve(st.db, st.secret_key, credential)
         pkg = st.registry.packages.get(link["package"]) if link else None
@@ -65,7 +65,8 @@ def principal_for_credential(credential: str) -> Principal | None:
         scope = {pkg.permission(p.verb) for p in pkg.manifest.permissions if not p.dangerous}
         perms = _intersect(_role_permissions(link["role"]), frozenset(scope), universe) & scope
         return Principal(kind="embed", name=f"embed:{link['id']}", role=link["role"],
-                         display_name=f"embed link {link['id']}", permissions=frozenset(perms), embed=link)
+                         display_name=f"embed link {link['id']}", permissions=frozenset(perms), embed=link,
+                         credential=credential)
     return None
 
 

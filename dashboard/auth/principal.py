@@ -21,6 +21,7 @@ class Principal(UserMixin):
     auth_at: float | None = None
     token_id: str | None = None
     embed: dict | None = None  # the embed link (package, page) an embed principal is limited to
+    credential: str | None = field(default=None, repr=False)  # token or grant, to re-check streams
 
     def get_id(self) -> str | None:  # Flask-Login keeps this in the session cookie
         return self.session_id

@@ -77,6 +77,13 @@ class Package:
         return self._registry.settings(self.id)
 
     @property
+    def robots(self):
+        """The robots this dashboard is linked to (``dashboard.robots.registry.Robots``)."""
+        from ..state import state
+
+        return state().robots
+
+    @property
     def db(self):
         from ..state import state
 

@@ -43,6 +43,8 @@ class RobotLink:
         self.rtts: deque[float] = deque(maxlen=60)  # seconds
         self.offsets: deque[float] = deque(maxlen=60)  # agent clock - dashboard clock, seconds
         self.latest: dict[str, Data] = {}
+        self.received_at: dict[str, float] = {}  # stream -> when its newest value arrived (dashboard clock)
+        self._new_data = threading.Condition()
         self.events: deque[Event] = deque(maxlen=100)
         self._subs: dict[str, list[Callable[[Data], None]]] = {}
         self._event_listeners: list[Callable[[Event], None]] = []
@@ -103,6 +105,25 @@ class RobotLink:
             self._subs.pop(stream, None)
             if self.online:
                 self._send(Unsubscribe(stream=stream))
+
+    def wait_newer(self, stream: str, after_seq: int, timeout: float) -> Data | None:
+        """The newest value of ``stream`` with a sequence number other than ``after_seq``
+        (a restarted agent counts from 1 again), waiting up to ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        with self._new_data:
+            while True:
+                msg = self.latest.get(stream)
+                if msg is not None and msg.seq != after_seq:
+                    return msg
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or self._stop.is_set():
+                    return None
+                self._new_data.wait(remaining)
+
+    def age(self, stream: str) -> float | None:
+        """Seconds since the newest value of ``stream`` arrived, or None if none did."""
+        at = self.received_at.get(stream)
+        return None if at is None else time.time() - at
 
     def on_event(self, callback: Callable[[Event], None]) -> None:
         self._event_listeners.append(callback)
@@ -232,7 +253,10 @@ class RobotLink:
 
     def _dispatch(self, msg) -> None:
         if isinstance(msg, Data):
-            self.latest[msg.stream] = msg
+            with self._new_data:
+                self.latest[msg.stream] = msg
+                self.received_at[msg.stream] = time.time()
+                self._new_data.notify_all()
             for callback in list(self._subs.get(msg.stream, ())):
                 try:
                     callback(msg)

@@ -49,6 +49,26 @@ def socket_principal():
     return principal
 
 
+def still_valid(principal, permission: str) -> bool:
+    """Re-resolve a principal from its credential (session row, token or grant) and check it
+    still holds ``permission``; for long-running streams. Needs an app context."""
+    from ..auth.identity import principal_for_credential, principal_for_session
+    from ..auth.permissions import check
+
+    if principal.kind == "session":
+        fresh = principal_for_session(principal.session_id)
+    else:
+        credential = getattr(principal, "credential", None)
+        fresh = principal_for_credential(credential) if credential else None
+    if fresh is None:
+        return False
+    try:
+        check(permission, fresh)
+        return True
+    except AccessDenied:
+        return False
+
+
 class PackageNamespace(Namespace):
     """Base class for every Socket.IO namespace. Subclasses define ``on_<event>`` handlers
     decorated with ``@require("pkg.verb")``; undeclared handlers are refused. Override

@@ -67,7 +67,9 @@ def test_condition_false_hides_page_and_menu(make_app, accounts_for):
 
 def test_safe_mode_loads_bundled_packages_only(make_app):
     app = make_app(packages=[HELLO], safe_mode=True)
-    assert set(states(app)) == {"core"}
+    found = states(app)
+    assert "hello" not in found and {"core", "camera", "teleop"} <= set(found)
+    assert {p["source"] for p in found.values()} == {"bundled"}
 
 
 def test_disable_and_enable_package_at_runtime(app, accounts):

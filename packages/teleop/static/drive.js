@@ -1,0 +1,191 @@
+// The drive page. Safety rules, in order of importance:
+// - motion only while an input is held (joystick touched, key down, gamepad deadman button);
+// - an explicit stop on release, window blur, hidden tab, page unload and socket disconnect;
+// - motion is held (and a stop sent) while the video is stale or the round trip is too slow;
+// - the server checks the lease and validates; the robot agent's deadman is the backstop.
+(function () {
+  "use strict";
+  const root = document.getElementById("drive");
+  if (!root) return;
+  const cfg = {
+    robot: root.dataset.robot, camera: root.dataset.camera, stateUrl: root.dataset.stateUrl,
+    user: root.dataset.user, canDrive: root.dataset.canDrive === "true", canOverride: root.dataset.canOverride === "true",
+    maxSpeed: Number(root.dataset.maxSpeed), maxTurn: Number(root.dataset.maxTurn),
+    staleMs: Number(root.dataset.staleMs), maxRttMs: Number(root.dataset.maxRttMs), rateHz: Number(root.dataset.rateHz),
+  };
+  const $ = (id) => document.getElementById(id);
+  const ui = {
+    lease: $("lease-text"), acquire: $("acquire"), release: $("release"), takeover: $("takeover"),
+    clear: $("clear-estop"), estop: $("estop"), requests: $("requests"), joystick: $("joystick"),
+    speed: $("speed"), speedValue: $("speed-value"), commanded: $("commanded"), acked: $("acked"),
+    measured: $("measured"), rtt: $("rtt"), hold: $("hold-reason"), age: $("video-age"), fps: $("video-fps"),
+  };
+  const socket = window.io("/teleop", window.dashboard.socketOptions());
+  const state = { holder: null, estop: false, connected: false };
+  const input = { joystick: null, keys: new Set(), gamepad: null };
+  let seq = 0;
+  let moving = false; // whether the last thing we sent was motion
+
+  // --- video ---------------------------------------------------------------------------------
+  const video = cfg.camera ? new window.CameraView($("drive-camera"), cfg.camera, {
+    offline: document.querySelector(".drive-video .camera-offline"),
+    onFrame: (v) => { ui.age.textContent = `${Math.round(v.ageMs)} ms`; ui.fps.textContent = `${v.fps.toFixed(1)} fps`; },
+  }) : null;
+
+  // --- lease and state -----------------------------------------------------------------------
+  const iDrive = () => state.connected && state.holder === cfg.user;
+  function render(s) {
+    state.holder = s.lease.holder;
+    state.estop = !!s.estop;
+    ui.lease.textContent = !s.online ? `${cfg.robot} is offline`
+      : s.lease.holder ? (s.lease.holder === cfg.user ? "You are driving." : `${s.lease.holder} is driving.`)
+      : "Nobody is driving.";
+    ui.lease.dataset.holder = s.lease.holder || "";
+    ui.acquire.hidden = !cfg.canDrive || iDrive();
+    ui.acquire.textContent = s.lease.holder && s.lease.holder !== cfg.user ? "Ask for control" : "Take control";
+    ui.release.hidden = !iDrive();
+    ui.takeover.hidden = !cfg.canOverride || !s.lease.holder || iDrive();
+    ui.clear.hidden = !cfg.canOverride || !state.estop;
+    ui.estop.dataset.engaged = String(state.estop);
+    ui.estop.textContent = state.estop ? "E-STOP ENGAGED" : "STOP";
+    ui.joystick.dataset.enabled = String(iDrive());
+    ui.requests.replaceChildren(...(s.lease.requests || []).map((name) => {
+      const li = document.createElement("li");
+      li.textContent = `${name} asks for control `;
+      if (iDrive() || cfg.canOverride) {
+        const b = document.createElement("button");
+        b.type = "button"; b.className = "secondary"; b.textContent = "Grant"; b.dataset.grant = name;
+        b.addEventListener("click", () => socket.emit("grant", { robot: cfg.robot, to: name }, show));
+        li.append(b);
+      }
+      return li;
+    }));
+    if (s.measured) ui.measured.textContent = `${num(s.measured.v)} m/s · ${num(s.measured.omega)} rad/s`;
+  }
+  const num = (x) => (typeof x === "number" ? x.toFixed(2) : "—");
+  function show(ack) {
+    if (ack && ack.ok === false) setHold(ack.error.message, true);
+  }
+  socket.on("connect", () => {
+    state.connected = true;
+    socket.emit("join", { robot: cfg.robot }, (ack) => { if (ack && ack.ok) render(ack.state); });
+  });
+  socket.on("disconnect", () => { state.connected = false; moving = false; setHold("disconnected from the dashboard", true); });
+  socket.on("state", render);
+  ui.acquire.addEventListener("click", () => socket.emit("acquire", { robot: cfg.robot }, show));
+  ui.release.addEventListener("click", () => { sendStop(); socket.emit("release", { robot: cfg.robot }, show); });
+  ui.takeover.addEventListener("click", () => socket.emit("takeover", { robot: cfg.robot }, show));
+  ui.clear.addEventListener("click", () => socket.emit("clear_estop", { robot: cfg.robot }, show));
+  ui.estop.addEventListener("click", () => { sendStop(); socket.emit("estop", { robot: cfg.robot }, show); });
+
+  setInterval(async () => { // measured velocity and pose, 5 times a second
+    try { render(await window.dashboard.api("GET", cfg.stateUrl)); } catch (e) { /* shown by the socket state */ }
+  }, 200);
+
+  // --- inputs --------------------------------------------------------------------------------
+  ui.speedValue.textContent = Number(ui.speed.value).toFixed(2);
+  ui.speed.addEventListener("input", () => { ui.speedValue.textContent = Number(ui.speed.value).toFixed(2); });
+  const speed = () => Math.min(Number(ui.speed.value), cfg.maxSpeed);
+  const turn = () => cfg.maxTurn * Math.min(1, speed() / cfg.maxSpeed + 0.3);
+
+  if (window.nipplejs) {
+    const stick = window.nipplejs.create({ zone: ui.joystick, mode: "dynamic", color: "#1f6feb", size: 140 });
+    stick.on("move", (evt, data) => {
+      if (!data || !data.vector) return;
+      const force = Math.min(1, data.force || 0);
+      input.joystick = { v: data.vector.y * force, w: -data.vector.x * force };
+    });
+    stick.on("end", () => { input.joystick = null; sendStop(); });
+  }
+  const KEYS = { KeyW: [1, 0], ArrowUp: [1, 0], KeyS: [-1, 0], ArrowDown: [-1, 0],
+                 KeyA: [0, 1], ArrowLeft: [0, 1], KeyD: [0, -1], ArrowRight: [0, -1] };
+  window.addEventListener("keydown", (e) => {
+    if (!KEYS[e.code] || e.target.closest("input, textarea, select")) return;
+    e.preventDefault();
+    input.keys.add(e.code);
+  });
+  window.addEventListener("keyup", (e) => {
+    if (!KEYS[e.code]) return;
+    input.keys.delete(e.code);
+    if (!input.keys.size) sendStop();
+  });
+  function pollGamepad() {
+    const pads = navigator.getGamepads ? Array.from(navigator.getGamepads()).filter(Boolean) : [];
+    const pad = pads[0];
+    if (!pad) { input.gamepad = null; return; }
+    const deadman = pad.buttons[0] && pad.buttons[0].pressed; // hold A to drive
+    const dz = (x) => (Math.abs(x) < 0.1 ? 0 : x);
+    const next = deadman ? { v: -dz(pad.axes[1] || 0), w: -dz(pad.axes[0] || 0) } : null;
+    if (input.gamepad && !next) sendStop();
+    input.gamepad = next;
+  }
+
+  function current() { // the held input, scaled; null when nothing is held
+    if (input.joystick) return input.joystick;
+    if (input.keys.size) {
+      let v = 0, w = 0;
+      input.keys.forEach((k) => { v += KEYS[k][0]; w += KEYS[k][1]; });
+      return { v: Math.max(-1, Math.min(1, v)), w: Math.max(-1, Math.min(1, w)) };
+    }
+    return input.gamepad;
+  }
+
+  // --- holds ---------------------------------------------------------------------------------
+  let rttMs = null;
+  function localHold() {
+    if (!state.connected) return "disconnected from the dashboard";
+    if (state.estop) return "e-stop engaged";
+    if (video && video.ageMs > cfg.staleMs) {
+      return isFinite(video.ageMs) ? `video is stale (${Math.round(video.ageMs)} ms old)` : "waiting for video";
+    }
+    if (rttMs !== null && rttMs > cfg.maxRttMs) return `commands are slow (${Math.round(rttMs)} ms round trip)`;
+    return null;
+  }
+  function setHold(reason, force) {
+    ui.hold.hidden = !reason;
+    ui.hold.textContent = reason ? `Holding: ${reason}` : "";
+    root.dataset.hold = reason || "";
+    if (reason && (force || moving)) sendStop();
+  }
+
+  // --- sending -------------------------------------------------------------------------------
+  function sendStop() {
+    if (!state.connected) return;
+    moving = false;
+    ui.commanded.textContent = "0.00 m/s · 0.00 rad/s";
+    socket.emit("stop", { robot: cfg.robot });
+  }
+  function tick() {
+    pollGamepad();
+    const held = current();
+    if (!held || !iDrive()) {
+      if (moving) sendStop();
+      setHold(iDrive() ? localHold() : null, false);
+      return;
+    }
+    const reason = localHold();
+    setHold(reason, false);
+    if (reason) return;
+    const v = held.v * speed(), omega = held.w * turn();
+    const mySeq = ++seq;
+    const sent = performance.now();
+    moving = v !== 0 || omega !== 0;
+    ui.commanded.textContent = `${num(v)} m/s · ${num(omega)} rad/s`;
+    socket.timeout(1000).emit("drive", { robot: cfg.robot, v, omega, seq: mySeq }, (err, ack) => {
+      if (err) { rttMs = Infinity; ui.rtt.textContent = "no answer"; return; }
+      rttMs = performance.now() - sent;
+      ui.rtt.textContent = `${rttMs.toFixed(0)} ms`;
+      if (!ack.ok) { ui.acked.textContent = ack.error.message; return; }
+      ui.acked.textContent = ack.held ? `held: ${ack.held}` : `${num(ack.applied.v)} m/s · ${num(ack.applied.omega)} rad/s`;
+      if (ack.held) setHold(ack.held, false);
+    });
+  }
+  setInterval(tick, 1000 / cfg.rateHz);
+
+  // stop whenever the page may lose the user's attention
+  window.addEventListener("blur", () => { input.keys.clear(); input.joystick = null; sendStop(); });
+  document.addEventListener("visibilitychange", () => { if (document.hidden) { input.keys.clear(); input.joystick = null; sendStop(); } });
+  window.addEventListener("pagehide", sendStop);
+  window.addEventListener("beforeunload", sendStop);
+  window.teleop = { cfg, state, input, video };
+})();
