@@ -96,6 +96,40 @@ try:
     zero = next((t for t, x, z in received_cmds if t > closed_at and x == 0), None)
     out["link_loss_zero_after_s"] = None if zero is None else zero - closed_at
 
+    # the dashboard's teleop path: a Socket.IO drive command through the dashboard to rclpy
+    from dashboard.app import create_app
+    from dashboard.auth import tokens as api_tokens, users
+    from dashboard.config import load_config
+
+    app = create_app(load_config(folder / "dash", robots=[f"unix:{sock}"], robot_token_file=folder / "token"))
+    st = app.extensions["robot_dashboard"]
+    user = users.create_user(st.db, "op", "correct horse battery", "operator")
+    op_token, _ = api_tokens.create(st.db, user["id"], "operator")
+    st.robots.start()
+    st.robots.links[0].wait_online(10)
+    st.robots.links[0].subscribe("camera/front")
+    client = st.socketio.test_client(app, namespace="/teleop", auth={"token": op_token})
+    acquired = client.emit("acquire", {"robot": ROBOT}, namespace="/teleop", callback=True)
+    teleop_acks = []
+    before_teleop = time.time()
+    for i in range(10):
+        frame = CompressedImage()
+        frame.format = "jpeg"
+        frame.data = b"\xff\xd8" + os.urandom(1000) + b"\xff\xd9"
+        cam_pub.publish(frame)  # fresh video, or the dashboard holds motion
+        wait(lambda: False, timeout=0.03)
+        teleop_acks.append(client.emit("drive", {"robot": ROBOT, "v": 0.15, "omega": -0.3, "seq": i},
+                                       namespace="/teleop", callback=True))
+        wait(lambda: False, timeout=0.02)
+    wait(lambda: any(t > before_teleop and abs(x - 0.15) < 1e-9 for t, x, z in received_cmds), timeout=3)
+    out["teleop_acquired"] = acquired.get("ok")
+    out["teleop_acks_held"] = [a.get("held") for a in teleop_acks]
+    out["teleop_reached_rclpy"] = any(t > before_teleop and abs(x - 0.15) < 1e-9 and abs(z + 0.3) < 1e-9
+                                      for t, x, z in received_cmds)
+    client.emit("stop", {"robot": ROBOT}, namespace="/teleop", callback=True)
+    client.disconnect(namespace="/teleop")
+    st.robots.stop()
+
     link2 = RobotLink(f"unix:{sock}", (folder / "token").read_text().strip()).start()
     link2.wait_online(10)
     graph = link2.call("ros.graph")

@@ -57,3 +57,8 @@ def test_generic_topic_echo_converts_messages_to_maps(scenario):
     assert echo["type"] == "geometry_msgs/msg/TwistStamped"
     assert 8 <= echo["rate_hz"] <= 12  # the 10 Hz keep-alive of the command topic
     assert set(echo["samples"][0]) == {"header", "twist"}
+
+
+def test_dashboard_teleop_commands_reach_an_rclpy_subscriber(scenario):
+    assert scenario["teleop_acquired"]
+    assert scenario["teleop_reached_rclpy"], scenario["teleop_acks_held"]

@@ -1,0 +1,225 @@
+"""Camera and teleop in real Chromium against the simulated robot (agent + dashboard as
+`make run` starts them): what a learner sees and does on a phone and on a laptop."""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import requests
+from helpers import PASSWORD, ROOT, cli
+from playwright.sync_api import expect
+from servers import free_port
+from ui import ui_login
+
+from dashboard.robots.link import RobotLink
+
+pytestmark = pytest.mark.e2e
+ROBOT = "duckiebot"
+PHONE = {"viewport": {"width": 390, "height": 844}, "is_mobile": True, "has_touch": True}
+
+
+class Stack:
+    def __init__(self, data_dir: Path):
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.data_dir = data_dir
+        env = {**os.environ, "BIN": str(Path(sys.executable).parent), "DATA_DIR": str(data_dir),
+               "PORT": str(self.port), "ROBOT": ROBOT}
+        self.proc = subprocess.Popen([str(ROOT / "scripts" / "run-dev.sh")], cwd=ROOT, env=env, text=True,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+        self.lines = []
+        threading.Thread(target=lambda: [self.lines.append(l) for l in self.proc.stdout], daemon=True).start()
+        deadline = time.time() + 30
+        while time.time() < deadline:
+            try:
+                if requests.get(self.url + "/healthz", timeout=1).ok:
+                    break
+            except requests.ConnectionError:
+                time.sleep(0.1)
+        for name, role in [("ada", "operator"), ("bob", "operator"), ("val", "viewer"), ("root", "admin")]:
+            assert cli("users", "add", name, "--role", role, data_dir=data_dir, input=PASSWORD + "\n").returncode == 0
+        self.token = cli("tokens", "create", "--user", "val", data_dir=data_dir).stdout.strip().splitlines()[-1]
+        self.admin_token = cli("tokens", "create", "--user", "root", data_dir=data_dir).stdout.strip().splitlines()[-1]
+        self.robot = RobotLink(f"unix:{data_dir / 'agent.sock'}", (data_dir / "agent.token").read_text().strip()).start()
+        assert self.robot.wait_online(10)
+        assert self.wait(lambda: self.state()["online"] and self.state()["pose"] is not None, 10)
+
+    def state(self):
+        return requests.get(f"{self.url}/api/teleop/{ROBOT}/state", timeout=5,
+                            headers={"Authorization": f"Bearer {self.token}"}).json()
+
+    def speed(self):
+        return abs(self.state()["measured"]["v"])
+
+    @staticmethod
+    def wait(predicate, timeout=5.0, step=0.02):
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            if predicate():
+                return True
+            time.sleep(step)
+        return False
+
+    def stop(self):
+        self.robot.stop()
+        os.killpg(self.proc.pid, signal.SIGTERM)
+        self.proc.wait(timeout=15)
+
+
+@pytest.fixture
+def stack(tmp_path):
+    s = Stack(tmp_path / "data")
+    yield s
+    s.stop()
+
+
+def open_drive(new_page, stack, user, **ctx):
+    w = new_page(**ctx)
+    ui_login(w.page, stack, user)
+    w.page.goto(f"{stack.url}/teleop/drive")
+    expect(w.page.locator("#drive-camera")).to_have_attribute("data-offline", "0", timeout=10_000)
+    return w
+
+
+def take_control(page):
+    page.click("#acquire")
+    expect(page.locator("#lease-text")).to_have_text("You are driving.", timeout=5000)
+
+
+def test_camera_views_show_frames_that_change(stack, new_page):
+    w = new_page()
+    ui_login(w.page, stack, "val")
+    w.page.goto(f"{stack.url}/camera/live")
+    socket_img = w.page.locator(f'section[data-camera="{ROBOT}/front"] img.camera-socket')
+    expect(socket_img).to_have_attribute("data-offline", "0", timeout=10_000)
+    first = int(socket_img.get_attribute("data-seq"))
+    w.page.wait_for_timeout(500)
+    assert int(socket_img.get_attribute("data-seq")) >= first + 5  # new frames keep coming
+    assert float(socket_img.get_attribute("data-age")) < 500  # and they are fresh
+    w.page.click(f'section[data-camera="{ROBOT}/front"] .camera-mjpeg-box summary')
+    mjpeg = w.page.locator(f'section[data-camera="{ROBOT}/front"] img.camera-mjpeg')
+    w.page.wait_for_function("el => el.naturalWidth === 640", arg=mjpeg.element_handle(), timeout=10_000)
+    shots = [mjpeg.screenshot() for _ in range(2) if not w.page.wait_for_timeout(300)]
+    assert shots[0] != shots[1]  # the <img> is a live stream, not a still
+    assert w.errors == []
+
+
+def test_joystick_drag_on_a_phone_moves_the_robot_and_release_stops_it(stack, new_page):
+    w = open_drive(new_page, stack, "ada", **PHONE)
+    page = w.page
+    take_control(page)
+    start = stack.state()["pose"]
+    box = page.locator("#joystick").bounding_box()
+    x0, y0 = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    cdp = page.context.new_cdp_session(page)
+    touch = lambda kind, pts: cdp.send("Input.dispatchTouchEvent", {"type": kind, "touchPoints": pts})  # noqa: E731
+    touch("touchStart", [{"x": x0, "y": y0}])
+    for i in range(1, 11):
+        touch("touchMove", [{"x": x0, "y": y0 - 6 * i}])  # drag up: forward
+        page.wait_for_timeout(20)
+    for _ in range(30):  # hold for about 1.5 s
+        touch("touchMove", [{"x": x0 + 0.1, "y": y0 - 60}])
+        page.wait_for_timeout(50)
+    moving = stack.speed()
+    touch("touchEnd", [])
+    released = time.time()
+    assert stack.wait(lambda: stack.speed() == 0.0, timeout=2.0)
+    assert time.time() - released < 0.3 + 0.1  # within 0.3 s (plus one state poll)
+    end = stack.state()["pose"]
+    assert moving > 0.1
+    heading = start["yaw"]
+    forward = (end["x"] - start["x"]) * math.cos(heading) + (end["y"] - start["y"]) * math.sin(heading)
+    assert forward > 0.1  # it went the way the stick was dragged
+    assert w.errors == []
+
+
+def test_keyboard_driving_and_closing_the_page_stops_the_robot(stack, new_page):
+    w = open_drive(new_page, stack, "ada")
+    page = w.page
+    take_control(page)
+    start = stack.state()["pose"]
+    page.keyboard.down("KeyW")
+    assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
+    page.wait_for_timeout(500)
+    page.keyboard.up("KeyW")
+    assert stack.wait(lambda: stack.speed() == 0.0, timeout=1)
+    assert stack.state()["pose"]["x"] - start["x"] > 0.05  # heading east: forward is +x
+    expect(page.locator("#acked")).to_contain_text("m/s")
+    expect(page.locator("#rtt")).to_contain_text("ms")
+    page.keyboard.down("ArrowUp")
+    assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
+    page.close()  # the key is still down: the page goes away mid-drive
+    closed = time.time()
+    assert stack.wait(lambda: stack.speed() == 0.0, timeout=2)
+    assert time.time() - closed < 0.8
+
+
+def test_second_user_cannot_drive_until_granted(stack, new_page):
+    ada = open_drive(new_page, stack, "ada").page
+    bob = open_drive(new_page, stack, "bob").page
+    take_control(ada)
+    expect(bob.locator("#lease-text")).to_have_text("ada is driving.", timeout=5000)
+    bob.keyboard.down("KeyW")
+    bob.wait_for_timeout(600)
+    bob.keyboard.up("KeyW")
+    assert stack.speed() == 0.0  # bob's keys did nothing
+    bob.click("#acquire")  # "Ask for control"
+    grant = ada.locator('#requests button[data-grant="bob"]')
+    expect(grant).to_be_visible(timeout=5000)
+    grant.click()
+    expect(bob.locator("#lease-text")).to_have_text("You are driving.", timeout=5000)
+    expect(ada.locator("#lease-text")).to_have_text("bob is driving.", timeout=5000)
+    bob.keyboard.down("KeyW")
+    assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
+    bob.keyboard.up("KeyW")
+    assert stack.wait(lambda: stack.speed() == 0.0, timeout=1)
+    audit = requests.get(f"{stack.url}/api/core/audit", timeout=5,
+                         headers={"Authorization": f"Bearer {stack.admin_token}"}).json()
+    assert any(e["action"] == "teleop_grant" and e["actor"] == "ada" and e["detail"]["to"] == "bob" for e in audit)
+
+
+def test_estop_stops_and_latches_until_cleared(stack, new_page):
+    page = open_drive(new_page, stack, "ada").page
+    take_control(page)
+    page.keyboard.down("KeyW")
+    assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
+    page.click("#estop")
+    assert stack.wait(lambda: stack.speed() == 0.0, timeout=1)
+    audit = requests.get(f"{stack.url}/api/core/audit", timeout=5,
+                         headers={"Authorization": f"Bearer {stack.admin_token}"}).json()
+    assert any(e["action"] == "teleop_estop" and e["actor"] == "ada" for e in audit)
+    page.keyboard.up("KeyW")
+    expect(page.locator("#estop")).to_have_attribute("data-engaged", "true", timeout=3000)
+    page.keyboard.down("KeyW")
+    page.wait_for_timeout(700)
+    assert stack.speed() == 0.0 and stack.state()["estop"] is True  # latched
+    page.keyboard.up("KeyW")
+    page.click("#clear-estop")
+    expect(page.locator("#estop")).to_have_attribute("data-engaged", "false", timeout=3000)
+    page.keyboard.down("KeyW")
+    assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
+    page.keyboard.up("KeyW")
+
+
+def test_frozen_camera_holds_motion(stack, new_page):
+    page = open_drive(new_page, stack, "ada").page
+    take_control(page)
+    page.keyboard.down("KeyW")
+    assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
+    stack.robot.call("sim.pause_camera", {"paused": True})
+    frozen = time.time()
+    assert stack.wait(lambda: stack.speed() == 0.0, timeout=2)
+    assert time.time() - frozen < 0.5 + 0.4  # the 0.5 s threshold, braking, the state poll
+    expect(page.locator("#hold-reason")).to_contain_text("video", timeout=2000)
+    page.wait_for_timeout(500)
+    assert stack.speed() == 0.0  # still held while the key is down
+    stack.robot.call("sim.pause_camera", {"paused": False})
+    assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)  # fresh frames: driving resumes
+    page.keyboard.up("KeyW")
+    assert stack.wait(lambda: stack.speed() == 0.0, timeout=1)

@@ -1,0 +1,184 @@
+"""Teleop and camera against a real simulated agent, through the Socket.IO and REST layers."""
+
+import math
+import time
+
+import pytest
+
+
+ROBOT = "testbot"
+
+
+def wait_for(predicate, timeout=5.0):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@pytest.fixture
+def robot_app(agent, make_app, accounts_for):
+    app = make_app(robots=[agent.address], robot_token_file=agent.token_file)
+    st = app.extensions["robot_dashboard"]
+    st.robots.start()
+    link = st.robots.links[0]
+    assert link.wait_online(10)
+    link.subscribe("camera/front")  # what the drive page's camera view does
+    assert wait_for(lambda: link.age("camera/front") is not None and "telemetry" in link.latest)
+    app.tokens = accounts_for(app)
+    app.link = link
+    yield app
+    st.robots.stop()
+
+
+def sio(app, role, namespace="/teleop"):
+    socketio = app.extensions["robot_dashboard"].socketio
+    client = socketio.test_client(app, namespace=namespace, auth={"token": app.tokens[role]})
+    assert client.is_connected(namespace)
+    return client
+
+
+def call(client, event, data, namespace="/teleop"):
+    return client.emit(event, data, namespace=namespace, callback=True)
+
+
+def speed(app):
+    return app.link.latest["telemetry"].payload["velocity"]["v"]
+
+
+def test_lease_rules(robot_app):
+    op = sio(robot_app, "operator")
+    admin = sio(robot_app, "admin")
+    viewer = sio(robot_app, "viewer")
+    assert call(op, "join", {"robot": ROBOT})["ok"]
+    assert call(op, "acquire", {"robot": ROBOT})["ok"]
+    assert call(admin, "drive", {"robot": ROBOT, "v": 0.2, "omega": 0, "seq": 1})["error"]["code"] == "not_driver"
+    held = call(admin, "acquire", {"robot": ROBOT})
+    assert held["error"]["code"] == "lease_held" and "operator is driving" in held["error"]["message"]
+    assert call(viewer, "acquire", {"robot": ROBOT})["error"]["code"] == "forbidden"
+    assert call(viewer, "takeover", {"robot": ROBOT})["error"]["code"] == "forbidden"
+    assert call(op, "grant", {"robot": ROBOT, "to": "admin"})["ok"]  # admin had asked
+    assert call(admin, "drive", {"robot": ROBOT, "v": 0.2, "omega": 0, "seq": 2})["held"] is None
+    assert call(op, "takeover", {"robot": ROBOT})["ok"]  # operators hold teleop.override
+    assert call(op, "drive", {"robot": ROBOT, "v": 0.1, "omega": 0, "seq": 3})["ok"]
+    assert call(admin, "drive", {"robot": ROBOT, "v": 0.1, "omega": 0, "seq": 4})["error"]["code"] == "not_driver"
+    state = robot_app.test_client().get(f"/api/teleop/{ROBOT}/state",
+                                        headers={"Authorization": f"Bearer {robot_app.tokens['viewer']}"}).json
+    assert state["lease"]["holder"] == "operator" and state["online"] and state["pose"]
+    # the driver's connection drops: the robot stops and the lease is free
+    assert wait_for(lambda: speed(robot_app) > 0.05, 2)
+    op.disconnect(namespace="/teleop")
+    assert wait_for(lambda: speed(robot_app) == 0.0, 1)
+    assert call(admin, "acquire", {"robot": ROBOT})["ok"]
+
+
+@pytest.mark.parametrize("payload", [
+    {"v": math.nan, "omega": 0}, {"v": math.inf, "omega": 0}, {"v": "fast", "omega": 0},
+    {"v": 1e9, "omega": 0}, {"v": 0.2}, {"omega": 0.2}, {"v": True, "omega": 0}, {"v": None, "omega": 0},
+    {"v": 0.2, "omega": 0, "seq": "1"}, {"v": [0.2], "omega": 0},
+])
+def test_bad_drive_payloads_are_rejected_and_the_robot_stays_stopped(robot_app, payload):
+    op = sio(robot_app, "operator")
+    assert call(op, "acquire", {"robot": ROBOT})["ok"]
+    body = {"robot": ROBOT, "seq": 1, **payload}
+    ack = call(op, "drive", body)
+    assert ack["ok"] is False and ack["error"]["code"] == "invalid"
+    time.sleep(0.2)
+    assert speed(robot_app) == 0.0
+    for bad in (None, "x", [], {"robot": 5}, {"robot": "nobody"}):
+        assert call(op, "drive", bad)["ok"] is False
+
+
+def test_commands_are_clamped_and_acknowledged_by_the_robot(robot_app):
+    op = sio(robot_app, "operator")
+    assert call(op, "acquire", {"robot": ROBOT})["ok"]
+    ack = call(op, "drive", {"robot": ROBOT, "v": 50, "omega": -50, "seq": 7})
+    assert ack["ok"] and ack["held"] is None and ack["seq"] == 7
+    assert ack["applied"] == {"v": 0.5, "omega": -4.0}  # the teleop settings' limits
+    assert 0 < ack["robot_ms"] < 100
+    call(op, "stop", {"robot": ROBOT})
+
+
+def test_rate_limit(robot_app):
+    op = sio(robot_app, "operator")
+    assert call(op, "acquire", {"robot": ROBOT})["ok"]
+    codes = [call(op, "drive", {"robot": ROBOT, "v": 0.0, "omega": 0, "seq": i}).get("error", {}).get("code")
+             for i in range(60)]
+    assert "rate_limited" in codes and codes[0] is None
+
+
+def test_estop_latches_and_needs_override_to_clear(robot_app):
+    viewer, op = sio(robot_app, "viewer"), sio(robot_app, "operator")
+    assert call(viewer, "estop", {"robot": ROBOT})["ok"]  # anyone watching may stop the robot
+    assert call(viewer, "clear_estop", {"robot": ROBOT})["error"]["code"] == "forbidden"
+    assert call(op, "acquire", {"robot": ROBOT})["ok"]
+    ack = call(op, "drive", {"robot": ROBOT, "v": 0.2, "omega": 0, "seq": 1})
+    assert ack["held"] == "e-stop is engaged" and ack["applied"] == {"v": 0.0, "omega": 0.0}
+    assert call(op, "clear_estop", {"robot": ROBOT})["ok"]
+    assert call(op, "drive", {"robot": ROBOT, "v": 0.2, "omega": 0, "seq": 2})["held"] is None
+    call(op, "stop", {"robot": ROBOT})
+
+
+def test_stale_video_holds_motion(robot_app):
+    op = sio(robot_app, "operator")
+    assert call(op, "acquire", {"robot": ROBOT})["ok"]
+    robot_app.link.call("sim.pause_camera", {"paused": True})
+    time.sleep(0.7)
+    ack = call(op, "drive", {"robot": ROBOT, "v": 0.2, "omega": 0, "seq": 1})
+    assert ack["held"].startswith("video is stale")
+    robot_app.link.call("sim.pause_camera", {"paused": False})
+    assert wait_for(lambda: robot_app.link.age("camera/front") < 0.1)
+    assert call(op, "drive", {"robot": ROBOT, "v": 0.2, "omega": 0, "seq": 2})["held"] is None
+    call(op, "stop", {"robot": ROBOT})
+
+
+def test_camera_rest_and_socket(robot_app):
+    client = robot_app.test_client()
+    headers = {"Authorization": f"Bearer {robot_app.tokens['viewer']}"}
+    cams = client.get("/api/camera/cameras", headers=headers).json
+    assert [c["id"] for c in cams] == [f"{ROBOT}/front"] and cams[0]["state"] == "live"
+    robot_app.link.call("sim.pause_camera", {"paused": True})  # hold one frame still
+    time.sleep(0.1)
+    snap = client.get(cams[0]["urls"]["snapshot"], headers=headers)
+    frame = robot_app.link.latest["camera/front"]
+    assert snap.mimetype == "image/jpeg" and snap.data == frame.payload  # the agent's bytes, unchanged
+    assert abs(float(snap.headers["X-Capture-Time"]) - frame.stamp) < 1e-5
+    robot_app.link.call("sim.pause_camera", {"paused": False})
+    assert client.get(cams[0]["urls"]["snapshot"]).status_code == 401
+    assert client.get("/api/camera/nobody/front/snapshot", headers=headers).status_code == 404
+    # binary frames with stamps, one per acknowledgement
+    cam = sio(robot_app, "viewer", "/camera")
+    assert call(cam, "watch", {"camera": f"{ROBOT}/front"}, "/camera")["ok"]
+    assert call(cam, "watch", {"camera": "bad"}, "/camera")["error"]["code"] == "invalid"
+    assert wait_for(lambda: any(m["name"] == "frame" for m in cam.get_received("/camera")), 3)
+
+
+def test_mjpeg_stream_passes_original_jpeg_bytes(robot_app, agent):
+    client = robot_app.test_client()
+    headers = {"Authorization": f"Bearer {robot_app.tokens['viewer']}"}
+    robot_app.link.call("sim.pause_camera", {"paused": True})
+    time.sleep(0.1)
+    still = robot_app.link.latest["camera/front"].payload
+    resp = client.get(f"/api/camera/{ROBOT}/front/mjpeg", headers=headers, buffered=False)
+    assert resp.status_code == 200 and resp.mimetype == "multipart/x-mixed-replace"
+    chunks = resp.response
+    first = next(iter(chunks))
+    assert first.startswith(b"--rdframe\r\nContent-Type: image/jpeg")
+    head, _, body = first.partition(b"\r\n\r\n")
+    length = int([l for l in head.split(b"\r\n") if l.startswith(b"Content-Length")][0].split(b":")[1])
+    jpeg = body[:length]
+    assert jpeg == still and len(jpeg) == length  # passed through, not re-encoded
+    resp.close()
+    robot_app.link.call("sim.pause_camera", {"paused": False})
+    small = client.get(f"/api/camera/{ROBOT}/front/mjpeg?width=160", headers=headers, buffered=False)
+    part = next(iter(small.response))
+    import cv2
+    import numpy as np
+
+    body = part.partition(b"\r\n\r\n")[2].rsplit(b"\r\n", 1)[0]
+    assert cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR).shape[1] == 160
+    small.close()
+    assert client.get(f"/api/camera/{ROBOT}/front/mjpeg?fps=500", headers=headers).status_code == 422
+    assert client.get(f"/api/camera/{ROBOT}/front/mjpeg").status_code == 401
