@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import logging
 import signal
+import socket
 import sys
+
+from werkzeug.serving import WSGIRequestHandler
 
 from .app import create_app
 from .auth import setup_link
@@ -19,6 +22,18 @@ def base_url(config: Config) -> str:
         return config.public_url.rstrip("/")
     host = f"[{config.host}]" if ":" in config.host else config.host
     return f"http://{host}:{config.port}"
+
+
+class _RequestHandler(WSGIRequestHandler):
+    """No Nagle delay: a Socket.IO binary event is two WebSocket frames, and a camera part is
+    several writes; with Nagle each would wait for the peer's delayed ACK (~40 ms)."""
+
+    def setup(self):
+        super().setup()
+        try:
+            self.connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        except OSError:
+            pass  # not TCP
 
 
 def serve(config: Config) -> None:
@@ -43,7 +58,8 @@ def serve(config: Config) -> None:
         print(f"connecting to robot agent at {link.address}", flush=True)
     try:
         st.socketio.run(app, host=config.host, port=config.port, allow_unsafe_werkzeug=True,
-                        log_output=config.log_level == "debug", use_reloader=False)
+                        log_output=config.log_level == "debug", use_reloader=False,
+                        request_handler=_RequestHandler)
     except (KeyboardInterrupt, SystemExit):
         pass
     finally:

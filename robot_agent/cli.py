@@ -26,6 +26,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--map", default="loop", help="sim: a bundled map name (loop, intersections) or a YAML file")
     p.add_argument("--seed", type=int, default=0, help="sim: random seed (noise)")
     p.add_argument("--fps", type=float, default=30, help="sim: camera frames per second")
+    p.add_argument("--jpeg-quality", type=int, default=80, help="sim: camera JPEG quality (1-100)")
     p.add_argument("--deadman", type=float, default=0.5, help="seconds without a command before stopping (max 1)")
     p.add_argument("--max-speed", type=float, default=0.7, help="m/s")
     p.add_argument("--max-turn", type=float, default=8.0, help="rad/s")
@@ -46,7 +47,11 @@ def make_backend(args):
         from .backends.sim.backend import SimBackend
         from .backends.sim.world import load_map
 
-        return SimBackend(args.robot, load_map(args.map), seed=args.seed, fps=args.fps)
+        if not 1 <= args.jpeg_quality <= 100:
+            raise ValueError("--jpeg-quality must be between 1 and 100")
+        backend = SimBackend(args.robot, load_map(args.map), seed=args.seed, fps=args.fps)
+        backend.camera.quality = args.jpeg_quality
+        return backend
     from .backends.ros import RosBackend, RosTopics
 
     return RosBackend(args.robot, RosTopics(args.ros_camera_topic, args.ros_cmd_topic, args.ros_cmd_type))

@@ -106,7 +106,9 @@ def create_blueprint(package) -> ApiBlueprint:
                 seq, last_sent = frame.seq, time.monotonic()
                 jpeg = cameras.downscale(frame.payload, query.width) if query.width else frame.payload
                 yield (f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n"
-                       f"X-Capture-Time: {frame.stamp:.6f}\r\n\r\n").encode() + jpeg + b"\r\n"
+                       f"X-Capture-Time: {frame.stamp:.6f}\r\n\r\n").encode()
+                yield jpeg  # the frame's own bytes object: no copy per viewer
+                yield b"\r\n"
 
         return Response(stream_with_context(parts()), mimetype=f"multipart/x-mixed-replace; boundary={BOUNDARY}",
                         headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"}, direct_passthrough=True)

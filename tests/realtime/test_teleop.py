@@ -163,21 +163,20 @@ def test_mjpeg_stream_passes_original_jpeg_bytes(robot_app, agent):
     still = robot_app.link.latest["camera/front"].payload
     resp = client.get(f"/api/camera/{ROBOT}/front/mjpeg", headers=headers, buffered=False)
     assert resp.status_code == 200 and resp.mimetype == "multipart/x-mixed-replace"
-    chunks = resp.response
-    first = next(iter(chunks))
-    assert first.startswith(b"--rdframe\r\nContent-Type: image/jpeg")
-    head, _, body = first.partition(b"\r\n\r\n")
+    chunks = iter(resp.response)
+    head, jpeg, tail = next(chunks), next(chunks), next(chunks)  # part header, the frame, CRLF
+    assert head.startswith(b"--rdframe\r\nContent-Type: image/jpeg") and tail == b"\r\n"
     length = int([l for l in head.split(b"\r\n") if l.startswith(b"Content-Length")][0].split(b":")[1])
-    jpeg = body[:length]
     assert jpeg == still and len(jpeg) == length  # passed through, not re-encoded
     resp.close()
     robot_app.link.call("sim.pause_camera", {"paused": False})
     small = client.get(f"/api/camera/{ROBOT}/front/mjpeg?width=160", headers=headers, buffered=False)
-    part = next(iter(small.response))
+    small_parts = iter(small.response)
+    next(small_parts)
+    body = next(small_parts)
     import cv2
     import numpy as np
 
-    body = part.partition(b"\r\n\r\n")[2].rsplit(b"\r\n", 1)[0]
     assert cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR).shape[1] == 160
     small.close()
     assert client.get(f"/api/camera/{ROBOT}/front/mjpeg?fps=500", headers=headers).status_code == 422

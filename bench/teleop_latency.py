@@ -1,0 +1,137 @@
+#!/usr/bin/env python3
+"""Teleop command latency: a Socket.IO client -> dashboard -> robot link -> robot-agent (ROS
+backend) -> an rclpy subscriber, p50/p99 over N commands at 20 Hz. Must run inside a private
+network namespace (DDS): scripts/netns-run .venv/bin/python bench/teleop_latency.py"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+BIN = Path(sys.executable).parent
+ROBOT = "latbot"
+N = int(os.environ.get("N", "300"))
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def main():
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_STATIC_PEERS", "127.0.0.1")
+    os.environ.setdefault("ROS_DOMAIN_ID", "43")
+    import rclpy
+    import requests
+    import socketio
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import CompressedImage
+
+    work = Path(tempfile.mkdtemp(prefix="teleop-lat-"))
+    port = free_port()
+    procs = []
+    try:
+        procs.append(subprocess.Popen([str(BIN / "robot-agent"), "--backend", "ros", "--robot", ROBOT, "--listen",
+                                       f"unix:{work}/a.sock", "--token-file", str(work / "a.token"),
+                                       "--log-level", "warning"], start_new_session=True))
+        for _ in range(100):
+            if (work / "a.sock").exists():
+                break
+            time.sleep(0.1)
+        data = work / "dash"
+        procs.append(subprocess.Popen([str(BIN / "dashboard"), "serve", "--data-dir", str(data), "--port", str(port),
+                                       "--robot", f"unix:{work}/a.sock", "--robot-token-file", str(work / "a.token"),
+                                       "--log-level", "warning"], start_new_session=True,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        url = f"http://127.0.0.1:{port}"
+        for _ in range(200):
+            try:
+                if requests.get(url + "/healthz", timeout=1).ok:
+                    break
+            except requests.ConnectionError:
+                time.sleep(0.1)
+        cli = lambda *a, **k: subprocess.run([str(BIN / "dashboard"), *a, "--data-dir", str(data)],  # noqa: E731
+                                             capture_output=True, text=True, check=True, **k)
+        cli("users", "add", "op", "--role", "operator", input="bench password 123\n")
+        token = cli("tokens", "create", "--user", "op").stdout.strip().splitlines()[-1]
+
+        rclpy.init()
+        node = rclpy.create_node("latency_probe")
+        arrivals = {}
+        node.create_subscription(TwistStamped, f"/{ROBOT}/car_cmd_switch_node/cmd",
+                                 lambda m: arrivals.setdefault(round(m.twist.linear.x, 4), time.perf_counter()),
+                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        cam = node.create_publisher(CompressedImage, f"/{ROBOT}/camera_node/image/compressed", 1)
+        stop = threading.Event()
+
+        def camera():  # fresh video, or teleop holds motion
+            msg = CompressedImage()
+            msg.format = "jpeg"
+            msg.data = b"\xff\xd8" + bytes(20_000) + b"\xff\xd9"
+            while not stop.is_set():
+                cam.publish(msg)
+                time.sleep(1 / 30)
+
+        def spin():
+            while not stop.is_set():
+                rclpy.spin_once(node, timeout_sec=0.01)
+
+        threading.Thread(target=camera, daemon=True).start()
+        threading.Thread(target=spin, daemon=True).start()
+        client = socketio.Client(reconnection=False)
+        client.connect(url, namespaces=["/teleop"], transports=["websocket"], auth={"token": token})
+        for _ in range(100):
+            if node.count_publishers(f"/{ROBOT}/car_cmd_switch_node/cmd") and cam.get_subscription_count():
+                break
+            time.sleep(0.1)
+        time.sleep(1.5)
+        assert client.call("acquire", {"robot": ROBOT}, namespace="/teleop")["ok"]
+        sent, held = {}, 0
+        for i in range(N):
+            v = round(0.1 + (i % 300) * 0.001, 4)
+            t = time.perf_counter()
+            ack = client.call("drive", {"robot": ROBOT, "v": v, "omega": 0.0, "seq": i}, namespace="/teleop")
+            if ack.get("held"):
+                held += 1
+            sent[v] = t
+            time.sleep(max(0.0, 0.05 - (time.perf_counter() - t)))
+        time.sleep(0.5)
+        lat = sorted((arrivals[v] - t) * 1000 for v, t in sent.items() if v in arrivals)
+        client.call("stop", {"robot": ROBOT}, namespace="/teleop")
+        client.disconnect()
+        stop.set()
+        result = {
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": platform.platform(),
+            "commands": N, "delivered": len(lat), "held": held,
+            "p50_ms": round(statistics.median(lat), 3), "p99_ms": round(lat[int(0.99 * (len(lat) - 1))], 3),
+            "max_ms": round(lat[-1], 3),
+        }
+        print(json.dumps(result))
+        out = ROOT / "bench" / "out" / "teleop_latency.json"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2))
+    finally:
+        for p in procs:
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+                p.wait(timeout=10)
+            except Exception:
+                pass
+
+
+if __name__ == "__main__":
+    main()
