@@ -115,10 +115,11 @@ class Viewer:
 async def mjpeg_viewer(viewer: Viewer, port: int, token: str, stop: asyncio.Event, rate_bps: float | None = None):
     sock = socket.socket()
     if rate_bps:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 16 * 1024)  # a weak link holds little
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 * 1024)  # a weak link holds little
     sock.setblocking(False)
     await asyncio.get_running_loop().sock_connect(sock, ("127.0.0.1", port))
-    reader, writer = await asyncio.open_connection(sock=sock, limit=2**20)
+    # a weak link holds little: the client buffers at most ~2 x limit before the window closes
+    reader, writer = await asyncio.open_connection(sock=sock, limit=4 * 1024 if rate_bps else 2**20)
     writer.write(f"GET /api/camera/{ROBOT}/front/mjpeg HTTP/1.1\r\nHost: 127.0.0.1\r\n"
                  f"Authorization: Bearer {token}\r\n\r\n".encode())
     await writer.drain()

@@ -3,8 +3,11 @@ sends each watcher the newest frame when it has acknowledged the previous one.""
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
+
+from .outq import unpack_outq
 
 from flask import Response, current_app, request, stream_with_context, url_for
 from pydantic import BaseModel, Field
@@ -16,6 +19,7 @@ from . import cameras
 
 BOUNDARY = "rdframe"
 RECHECK_S = 2.0  # open streams re-check their viewer's credentials this often
+MJPEG_SEND_BUFFER = 8 * 1024  # bytes; the kernel doubles it: less than one frame in flight
 
 
 class CameraUrls(BaseModel):
@@ -41,6 +45,19 @@ class StreamQuery(ApiModel):
     fps: float | None = Field(None, gt=0, le=60, description="At most this many frames per second")
     width: int | None = Field(None, ge=32, le=1920, description="Downscale to this width (re-encodes)")
     grant: str | None = Field(None, max_length=500, description="An embed grant, for <img> in embeds")
+
+
+def wait_until_delivered(sock, timeout: float = 2.0) -> None:
+    """Wait until the viewer has acknowledged every byte sent so far (Linux SIOCOUTQ), so a
+    slow viewer gets the newest frame next instead of frames queued in socket buffers."""
+    if sock is None:
+        return
+    deadline = time.monotonic() + timeout
+    try:
+        while unpack_outq(sock) > 0 and time.monotonic() < deadline:
+            time.sleep(0.002)
+    except OSError:
+        pass
 
 
 def _describe(package, cam: cameras.Camera) -> CameraInfo:
@@ -88,10 +105,17 @@ def create_blueprint(package) -> ApiBlueprint:
         cam = _camera_or_404(package, robot, camera)
         min_interval = 1.0 / query.fps if query.fps else 0.0
         viewer = current_principal._get_current_object()
+        sock = request.environ.get("werkzeug.socket")
+        if sock is not None:  # a small send buffer: a slow viewer waits for the newest frame, not a backlog
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, MJPEG_SEND_BUFFER)
+            except OSError:
+                pass
 
         def parts():
             seq, last_sent, checked = -1, 0.0, time.monotonic()
             while True:
+                wait_until_delivered(sock)  # the next frame is the newest once the viewer has this one
                 frame = cam.link.wait_newer(cam.stream, seq, timeout=RECHECK_S)
                 now = time.monotonic()
                 if now - checked >= RECHECK_S:
@@ -105,10 +129,9 @@ def create_blueprint(package) -> ApiBlueprint:
                     frame = cam.link.latest.get(cam.stream) or frame  # the newest after the pause
                 seq, last_sent = frame.seq, time.monotonic()
                 jpeg = cameras.downscale(frame.payload, query.width) if query.width else frame.payload
-                yield (f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n"
-                       f"X-Capture-Time: {frame.stamp:.6f}\r\n\r\n").encode()
-                yield jpeg  # the frame's own bytes object: no copy per viewer
-                yield b"\r\n"
+                # one write per part (each yield costs a chunk header and syscalls)
+                yield b"".join(((f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n"
+                                 f"X-Capture-Time: {frame.stamp:.6f}\r\n\r\n").encode(), jpeg, b"\r\n"))
 
         return Response(stream_with_context(parts()), mimetype=f"multipart/x-mixed-replace; boundary={BOUNDARY}",
                         headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"}, direct_passthrough=True)

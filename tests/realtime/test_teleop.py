@@ -163,17 +163,16 @@ def test_mjpeg_stream_passes_original_jpeg_bytes(robot_app, agent):
     still = robot_app.link.latest["camera/front"].payload
     resp = client.get(f"/api/camera/{ROBOT}/front/mjpeg", headers=headers, buffered=False)
     assert resp.status_code == 200 and resp.mimetype == "multipart/x-mixed-replace"
-    chunks = iter(resp.response)
-    head, jpeg, tail = next(chunks), next(chunks), next(chunks)  # part header, the frame, CRLF
-    assert head.startswith(b"--rdframe\r\nContent-Type: image/jpeg") and tail == b"\r\n"
+    part = next(iter(resp.response))
+    head, _, rest = part.partition(b"\r\n\r\n")
+    assert head.startswith(b"--rdframe\r\nContent-Type: image/jpeg") and rest.endswith(b"\r\n")
     length = int([l for l in head.split(b"\r\n") if l.startswith(b"Content-Length")][0].split(b":")[1])
+    jpeg = rest[:length]
     assert jpeg == still and len(jpeg) == length  # passed through, not re-encoded
     resp.close()
     robot_app.link.call("sim.pause_camera", {"paused": False})
     small = client.get(f"/api/camera/{ROBOT}/front/mjpeg?width=160", headers=headers, buffered=False)
-    small_parts = iter(small.response)
-    next(small_parts)
-    body = next(small_parts)
+    body = next(iter(small.response)).partition(b"\r\n\r\n")[2][:-2]
     import cv2
     import numpy as np
 
