@@ -88,6 +88,7 @@ class RobotLink:
         return statistics.median(self.offsets) if self.offsets else 0.0
 
     def subscribe(self, stream: str, callback: Callable[[Data], None] | None = None) -> None:
+        """Receive ``stream`` (idempotent; with ``callback``, also call it for each value)."""
         first = stream not in self._subs
         listeners = self._subs.setdefault(stream, [])
         if callback is not None:

@@ -45,8 +45,7 @@ def find(robots, robot: str, camera: str) -> Camera | None:
 
 
 def ensure_subscribed(cam: Camera) -> None:
-    if cam.stream not in cam.link._subs:
-        cam.link.subscribe(cam.stream)
+    cam.link.subscribe(cam.stream)  # idempotent
 
 
 def downscale(jpeg: bytes, width: int, quality: int = 70) -> bytes:

@@ -129,7 +129,9 @@ class Teleop:
             return "the robot is offline"
         cameras = link.description.get("cameras") or []
         if cameras:
-            age = link.age(cameras[0].get("stream", CAMERA_STREAM))
+            stream = cameras[0].get("stream", CAMERA_STREAM)
+            link.subscribe(stream)  # idempotent: the dashboard must see the video to judge it
+            age = link.age(stream)
             if age is None:
                 return "waiting for video"
             if age > s.stale_video_s:
