@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 ROLES = ["viewer", "operator", "developer", "admin"]
@@ -31,3 +32,13 @@ def cli(*args: str, data_dir, input: str | None = None):
     """Run the real ``dashboard`` console script."""
     return subprocess.run([str(Path(sys.executable).parent / "dashboard"), *args, "--data-dir", str(data_dir)],
                           input=input, capture_output=True, text=True, timeout=60)
+
+
+def wait_for(predicate, timeout: float = 5.0, step: float = 0.02) -> bool:
+    """Poll ``predicate`` until it is true or ``timeout`` seconds pass."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if predicate():
+            return True
+        time.sleep(step)
+    return False

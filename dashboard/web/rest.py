@@ -185,12 +185,11 @@ def openapi_document(app, title: str, version: str) -> dict:
         if op.description:
             entry["description"] = op.description
         if op.query is not None:
-            qs = _schema(op.query, components)
+            _schema(op.query, components)  # registers the model under components
             props = components[op.query.__name__].get("properties", {})
             required = set(components[op.query.__name__].get("required", []))
             params += [{"name": n, "in": "query", "required": n in required, "schema": s}
                        for n, s in props.items()]
-            del qs
         if params:
             entry["parameters"] = params
         if op.body is not None:

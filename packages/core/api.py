@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import platform
 import sys
-from typing import Any, Literal
+from typing import Any
 
 from flask import request, url_for
 from pydantic import BaseModel, Field

@@ -18,9 +18,8 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .protocol import (VERSION, Ack, Call, ClearEStop, Data, Drive, DriveAck, EStop, Error, Event, FrameReader,
-                       Hello, Ping, Pong, ProtocolError, Reply, Subscribe, Unsubscribe, Welcome,
-                       decode_body, encode)
+from .protocol import (VERSION, Ack, Call, ClearEStop, Drive, DriveAck, EStop, Error, FrameReader, Hello, Ping,
+                       Pong, ProtocolError, Subscribe, Unsubscribe, Welcome, decode_body, encode)
 
 if TYPE_CHECKING:
     from ..agent import Agent

@@ -4,7 +4,7 @@ import time
 
 from helpers import PASSWORD, csrf_from, login
 
-from dashboard.auth import audit, sessions, setup_link, tokens, users
+from dashboard.auth import audit, setup_link, tokens, users
 from dashboard.storage.database import now
 from sqlalchemy import select, text, update
 from dashboard.storage.schema import api_tokens, sessions as sessions_table

@@ -1,6 +1,6 @@
 """Package loading: good, invalid, crashing, incompatible, condition false, folder, safe mode."""
 
-from helpers import BROKEN, HELLO, login
+from helpers import BROKEN, HELLO
 
 from dashboard.state import EXTENSION
 

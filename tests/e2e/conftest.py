@@ -3,7 +3,6 @@
 import shutil
 
 import pytest
-from helpers import PASSWORD, cli
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 import requests
-from helpers import PASSWORD, ROOT, cli
+from helpers import PASSWORD, ROOT, cli, wait_for
 from playwright.sync_api import expect
 from servers import free_port
 from ui import ui_login
@@ -57,14 +57,7 @@ class Stack:
     def speed(self):
         return abs(self.state()["measured"]["v"])
 
-    @staticmethod
-    def wait(predicate, timeout=5.0, step=0.02):
-        deadline = time.time() + timeout
-        while time.time() < deadline:
-            if predicate():
-                return True
-            time.sleep(step)
-        return False
+    wait = staticmethod(wait_for)
 
     def stop(self):
         self.robot.stop()

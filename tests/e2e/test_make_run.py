@@ -10,7 +10,6 @@ import time
 from pathlib import Path
 
 import pytest
-import requests
 from helpers import PASSWORD, ROOT
 from playwright.sync_api import expect
 from servers import free_port

@@ -4,12 +4,10 @@ environment, .venv-aido, made by `make test`) drive the simulated robot through 
 import os
 import subprocess
 import sys
-import time
 from collections import Counter
-from pathlib import Path
 
 import pytest
-from helpers import ROOT
+from helpers import ROOT, wait_for
 from servers import AgentProcess
 
 from robot_agent.aido.endpoint import read_log
@@ -37,14 +35,6 @@ def run_agent(python, script, fifos, robot="db", *args, timeout=90):
 def pose(link):
     return link.latest["telemetry"].payload["pose"]
 
-
-def wait_for(predicate, timeout=5.0):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 @pytest.fixture

@@ -6,6 +6,7 @@ import time
 
 import cbor2
 import pytest
+from helpers import wait_for
 
 from robot_agent.link.protocol import (Ack, Error, FrameReader, Hello, Ping, Subscribe, Welcome, decode_body,
                                        encode)
@@ -47,14 +48,6 @@ class Raw:
                 return msg
         raise TimeoutError(kind)
 
-
-def wait_for(predicate, timeout=5.0, step=0.02):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if predicate():
-            return True
-        time.sleep(step)
-    return False
 
 
 def velocity(link):

@@ -4,18 +4,11 @@ import math
 import time
 
 import pytest
+from helpers import wait_for
 
 
 ROBOT = "testbot"
 
-
-def wait_for(predicate, timeout=5.0):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 @pytest.fixture

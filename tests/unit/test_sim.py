@@ -1,7 +1,5 @@
 """The simulated Duckiebot: maps, kinematics, determinism, sensors, camera."""
 
-import math
-
 import numpy as np
 import pytest
 
