@@ -56,3 +56,14 @@ def test_rest_doc_lists_every_core_route(app):
 def test_example_package_is_the_one_the_docs_describe():
     assert (HELLO / "package.toml").is_file()
     assert "docs/examples/hello" in text("packages.md") or "examples/hello" in text("packages.md")
+
+
+def test_robot_agent_doc_lists_every_option_and_link_kind():
+    from robot_agent.cli import parser
+    from robot_agent.link.protocol import KINDS
+
+    doc = text("robot-agent.md")
+    options = [a.option_strings[-1] for a in parser()._actions if a.option_strings and a.dest != "help"]
+    assert options and [o for o in options if o not in doc] == []
+    link_doc = text("robot-link.md")
+    assert [k for k in KINDS if f"`{k}`" not in link_doc] == []
