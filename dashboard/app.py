@@ -62,7 +62,8 @@ def create_app(config: Config | None = None) -> Flask:
     st.socketio.on_namespace(CoreNamespace())
 
     st.robots = _robots(config, st)
-    _mount_packages(app, st)
+    with app.app_context():  # hooks may use the package's services (db, robots, settings)
+        _mount_packages(app, st)
     roles.seed_default_grants(db, registry.default_grants())
 
     app.jinja_env.loader = ChoiceLoader([

@@ -173,3 +173,23 @@ def test_mjpeg_stream_passes_original_jpeg_bytes(robot_app, agent):
     small.close()
     assert client.get(f"/api/camera/{ROBOT}/front/mjpeg?fps=500", headers=headers).status_code == 422
     assert client.get(f"/api/camera/{ROBOT}/front/mjpeg").status_code == 401
+
+
+def test_illumination_verdict_follows_the_room(robot_app):
+    client = robot_app.test_client()
+    headers = {"Authorization": f"Bearer {robot_app.tokens['viewer']}"}
+
+    def verdict():
+        reports = client.get("/api/diagnostics/illumination", headers=headers).json
+        return reports[0]["verdict"] if reports else None
+
+    assert wait_for(lambda: verdict() == "ok", timeout=10)
+    robot_app.link.call("sim.set_illumination", {"value": 0.2})
+    assert wait_for(lambda: verdict() == "too_dark", timeout=10)
+    robot_app.link.call("sim.set_illumination", {"value": 3.5})
+    assert wait_for(lambda: verdict() in ("too_bright", "unstable"), timeout=10)
+    assert wait_for(lambda: verdict() == "too_bright", timeout=15)  # once the window has settled
+    robot_app.link.call("sim.set_illumination", {"value": 1.0})
+    report = client.get("/api/diagnostics/illumination", headers=headers).json[0]
+    assert report["camera"] == f"{ROBOT}/front" and len(report["histogram"]) == 32
+    assert client.get("/api/diagnostics/illumination").status_code == 401
