@@ -54,7 +54,7 @@ class Agent:
 
     async def call(self, msg: Call) -> Reply:
         methods = {"describe": lambda p: self.describe(), "state": lambda p: self.state(),
-                   **self.backend.calls()}
+                   "health": lambda p: self.health(), **self.backend.calls()}
         handler = methods.get(msg.method)
         if handler is None:
             return Reply(id=msg.id, error={"code": "unknown_method", "message": f"no method {msg.method!r}",
@@ -69,6 +69,11 @@ class Agent:
         except Exception as exc:  # a failing method must not take the agent down
             log.exception("call %s failed", msg.method)
             return Reply(id=msg.id, error={"code": "failed", "message": f"{type(exc).__name__}: {exc}"})
+
+    def health(self) -> dict[str, Any]:
+        from .health import host_health
+
+        return {"host": host_health(), "battery": self.backend.battery()}
 
     def state(self) -> dict[str, Any]:
         return {"safety": self.safety.snapshot(), "measured": self.backend.measured(),

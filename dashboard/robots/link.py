@@ -24,6 +24,7 @@ from robot_agent.link.server import parse_listen
 
 log = logging.getLogger("dashboard.robots")
 PING_PERIOD = 1.0
+LATENCY_WINDOW = 5  # pings: the latency figure follows a change within about 5 s
 BACKOFF = (0.2, 0.5, 1, 2, 4, 8)
 
 
@@ -80,8 +81,10 @@ class RobotLink:
             time.sleep(0.02)
         return self.online
 
-    def latency_ms(self) -> float | None:
-        return round(statistics.median(self.rtts) * 1000, 3) if self.rtts else None
+    def latency_ms(self, window: int = LATENCY_WINDOW) -> float | None:
+        """Median round trip over the last ``window`` pings (one per second)."""
+        recent = list(self.rtts)[-window:]
+        return round(statistics.median(recent) * 1000, 3) if recent else None
 
     def clock_offset(self) -> float:
         """Agent clock minus dashboard clock (s), from the pings (NTP-style midpoint estimate)."""

@@ -6,6 +6,9 @@ from __future__ import annotations
 import threading
 import time
 
+from typing import Any
+
+import psutil
 from pydantic import BaseModel, Field
 
 from dashboard.api import ApiBlueprint, hookimpl
@@ -33,6 +36,94 @@ class IlluminationReport(BaseModel):
     histogram: list[float] | None = None
     samples: int = 0
     age_s: float | None = None
+
+
+class RobotHealth(BaseModel):
+    name: str
+    status: str
+    latency_ms: float | None
+    host: dict[str, Any] | None
+    battery: dict[str, Any] | None
+    error: str | None = None
+
+
+class Health(BaseModel):
+    dashboard: dict[str, Any]
+    robots: list[RobotHealth]
+
+
+class Check(BaseModel):
+    id: str
+    name: str
+    status: str  # ok | warn | fail | unknown
+    value: Any = None
+    message: str = ""
+
+
+def dashboard_health(socketio) -> dict:
+    from robot_agent.health import host_health
+
+    proc = psutil.Process()
+    with proc.oneshot():
+        rss = proc.memory_info().rss
+        try:
+            sockets = len(proc.net_connections())
+        except (psutil.AccessDenied, AttributeError):
+            sockets = None
+    clients = len(getattr(socketio.server.eio, "sockets", {}))
+    return {"host": host_health(), "process": {"pid": proc.pid, "rss": rss, "open_sockets": sockets,
+                                               "threads": proc.num_threads(), "socketio_clients": clients}}
+
+
+def robot_health(robots) -> list[dict]:
+    out = []
+    for link in robots.links if robots else []:
+        entry = {"name": link.name, "status": "online" if link.online else "offline",
+                 "latency_ms": link.latency_ms(), "host": None, "battery": None, "error": None}
+        if link.online:
+            try:
+                reply = link.call("health", timeout=2.0)
+                entry["host"], entry["battery"] = reply.get("host"), reply.get("battery")
+            except Exception as exc:
+                entry["error"] = str(exc)
+        out.append(entry)
+    return out
+
+
+def _grade(value, warn, fail, higher_is_worse=True) -> str:
+    if value is None:
+        return "unknown"
+    worse = (lambda a, b: a >= b) if higher_is_worse else (lambda a, b: a <= b)
+    return "fail" if worse(value, fail) else "warn" if worse(value, warn) else "ok"
+
+
+def checks(sampler, socketio) -> list[dict]:
+    """Every check with its status and value (thresholds: diagnostics settings and defaults)."""
+    out = []
+    dash = dashboard_health(socketio)["host"]
+    out.append({"id": "dashboard.cpu", "name": "Dashboard CPU", "value": dash["cpu"]["percent"],
+                "status": _grade(dash["cpu"]["percent"], 85, 97), "message": "percent of all cores"})
+    out.append({"id": "dashboard.disk", "name": "Dashboard disk", "value": dash["disk"]["percent"],
+                "status": _grade(dash["disk"]["percent"], 90, 97), "message": "percent used of /"})
+    for r in robot_health(sampler.pkg.robots):
+        rid = r["name"]
+        out.append({"id": f"{rid}.link", "name": f"{rid} link", "value": r["status"],
+                    "status": "ok" if r["status"] == "online" else "fail"})
+        out.append({"id": f"{rid}.latency", "name": f"{rid} link latency", "value": r["latency_ms"],
+                    "status": _grade(r["latency_ms"], 50, 200), "message": "ms, median round trip"})
+        battery = (r["battery"] or {}).get("percentage")
+        out.append({"id": f"{rid}.battery", "name": f"{rid} battery", "value": battery,
+                    "status": _grade(battery, 20, 10, higher_is_worse=False), "message": "percent"})
+        temps = list(((r["host"] or {}).get("temperatures") or {}).values())
+        hottest = max(temps) if temps else None
+        out.append({"id": f"{rid}.temperature", "name": f"{rid} temperature", "value": hottest,
+                    "status": _grade(hottest, 70, 80), "message": "degrees C, hottest sensor"})
+    for report in sampler.report():
+        verdict = report["verdict"]
+        out.append({"id": f"{report['camera']}.illumination", "name": f"{report['camera']} illumination",
+                    "value": verdict, "status": {"ok": "ok", "unknown": "unknown"}.get(verdict, "fail"),
+                    "message": report.get("reason", "")})
+    return out
 
 
 class Sampler:
@@ -113,6 +204,21 @@ def dashboard_setup(package):
              summary="Room illumination per camera: verdict (ok, too_dark, too_bright, unstable) and metrics")
     def illumination_report():
         return sampler.report()
+
+    @api.get("/health", permission=package.permission("view"), response=Health,
+             summary="Health of the dashboard's machine and process, and of every robot's host")
+    def health():
+        from flask import current_app
+
+        socketio = current_app.extensions["socketio"]
+        return {"dashboard": dashboard_health(socketio), "robots": robot_health(package.robots)}
+
+    @api.get("/checks", permission=package.permission("view"), response=list[Check],
+             summary="Every diagnostic check with its status (ok, warn, fail, unknown) and value")
+    def all_checks():
+        from flask import current_app
+
+        return checks(sampler, current_app.extensions["socketio"])
 
     package.add_blueprint(api)
     if package.robots is not None and package.robots.links:

@@ -40,6 +40,10 @@ class Backend(ABC):
     def set_leds(self, leds: dict[str, Any]) -> None:
         """LED colours (AIDO commands); optional."""
 
+    def battery(self) -> dict[str, Any] | None:
+        """{"percentage": 0-100} where the robot reports it."""
+        return None
+
     def odometry(self) -> dict[str, Any] | None:
         """Cumulative wheel angles for AIDO observations, where the robot has encoders."""
         return None

@@ -309,3 +309,74 @@ def test_dashboard_lists_several_robots(tmp_path, make_app, accounts_for):
     finally:
         a.stop()
         b.stop()
+
+
+def test_injected_link_delay_shows_in_the_latency_figure(tmp_path):
+    """A TCP proxy between dashboard and agent adds 40 ms each way when switched on."""
+    import socket as sockets
+    import threading
+
+    from servers import AgentProcess, free_port
+
+    from dashboard.robots.link import LATENCY_WINDOW, RobotLink
+
+    agent_port, proxy_port = free_port(), free_port()
+    proc = AgentProcess(tmp_path / "agent", "--listen", f"tcp:127.0.0.1:{agent_port}")
+    delay = {"s": 0.0}
+    stop = threading.Event()
+    listener = sockets.create_server(("127.0.0.1", proxy_port))
+    listener.settimeout(0.2)
+
+    def pump(src, dst):
+        src.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                data = src.recv(65536)
+            except sockets.timeout:
+                continue
+            except OSError:
+                break
+            if not data:
+                break
+            if delay["s"]:
+                time.sleep(delay["s"])
+            try:
+                dst.sendall(data)
+            except OSError:
+                break
+
+    def accept():
+        while not stop.is_set():
+            try:
+                client, _ = listener.accept()
+            except sockets.timeout:
+                continue
+            except OSError:  # the listener was closed
+                break
+            try:
+                upstream = sockets.create_connection(("127.0.0.1", agent_port))
+            except OSError:
+                client.close()
+                continue
+            threading.Thread(target=pump, args=(client, upstream), daemon=True).start()
+            threading.Thread(target=pump, args=(upstream, client), daemon=True).start()
+
+    threading.Thread(target=accept, daemon=True).start()
+    link = RobotLink(f"tcp:127.0.0.1:{proxy_port}", proc.token).start()
+    try:
+        assert link.wait_online(10)
+        assert wait_for(lambda: len(link.rtts) >= 3, timeout=6)
+        before = link.latency_ms()
+        assert before < 20
+        delay["s"] = 0.04
+        switched = time.time()
+        assert wait_for(lambda: link.latency_ms() > 70, timeout=LATENCY_WINDOW + 3)
+        assert time.time() - switched <= LATENCY_WINDOW + 3  # within one window of pings
+        # the clock offset estimate stays near zero: the delay is symmetric
+        assert abs(link.clock_offset()) < 0.02
+    finally:
+        stop.set()
+        link.stop()
+        time.sleep(0.3)  # the proxy threads notice the stop before the listener goes
+        listener.close()
+        proc.stop()

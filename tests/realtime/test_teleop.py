@@ -193,3 +193,25 @@ def test_illumination_verdict_follows_the_room(robot_app):
     report = client.get("/api/diagnostics/illumination", headers=headers).json[0]
     assert report["camera"] == f"{ROBOT}/front" and len(report["histogram"]) == 32
     assert client.get("/api/diagnostics/illumination").status_code == 401
+
+
+def test_health_matches_psutil_and_checks_report(robot_app):
+    import psutil
+
+    client = robot_app.test_client()
+    headers = {"Authorization": f"Bearer {robot_app.tokens['viewer']}"}
+    health = client.get("/api/diagnostics/health", headers=headers).json
+    host = health["dashboard"]["host"]
+    assert host["cpu"]["count"] == psutil.cpu_count() and len(host["cpu"]["per_core"]) == psutil.cpu_count()
+    assert host["memory"]["total"] == psutil.virtual_memory().total
+    assert host["disk"]["total"] == psutil.disk_usage("/").total
+    assert abs(host["uptime_s"] - (time.time() - psutil.boot_time())) < 5
+    assert health["dashboard"]["process"]["rss"] > 10_000_000
+    robot = health["robots"][0]
+    assert robot["name"] == ROBOT and robot["status"] == "online"
+    assert robot["host"]["memory"]["total"] == psutil.virtual_memory().total  # the agent's host: this one
+    assert 0 < robot["battery"]["percentage"] <= 100
+    checks = {c["id"]: c for c in client.get("/api/diagnostics/checks", headers=headers).json}
+    assert checks[f"{ROBOT}.link"]["status"] == "ok" and checks[f"{ROBOT}.battery"]["status"] == "ok"
+    assert checks[f"{ROBOT}.latency"]["status"] in ("ok", "unknown")
+    assert "dashboard.cpu" in checks and "dashboard.disk" in checks

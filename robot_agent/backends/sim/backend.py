@@ -68,6 +68,9 @@ class SimBackend(Backend):
     def set_leds(self, leds: dict[str, Any]) -> None:
         self.sim.state.leds = leds
 
+    def battery(self) -> dict[str, Any]:
+        return {"percentage": round(self.sim.state.battery, 2)}
+
     def odometry(self) -> dict[str, Any]:
         return self.sim.encoders()
 
