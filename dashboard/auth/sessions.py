@@ -37,11 +37,6 @@ def load(db: Database, sid: str) -> dict | None:
     return dict(row)
 
 
-def touch(db: Database, sid: str) -> None:
-    with db.transaction() as conn:
-        conn.execute(update(sessions).where(sessions.c.id == sid).values(last_seen=now()))
-
-
 def reauthenticated(db: Database, sid: str) -> None:
     with db.transaction() as conn:
         conn.execute(update(sessions).where(sessions.c.id == sid).values(auth_at=now()))
@@ -51,8 +46,3 @@ def revoke(db: Database, sid: str) -> None:
     with db.transaction() as conn:
         conn.execute(update(sessions).where(sessions.c.id == sid).values(revoked=True))
 
-
-def expire(db: Database, sid: str) -> None:
-    """End a session as if its lifetime had run out (tests and admin tools use this)."""
-    with db.transaction() as conn:
-        conn.execute(update(sessions).where(sessions.c.id == sid).values(expires_at=now() - 1))

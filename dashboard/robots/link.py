@@ -53,6 +53,7 @@ class RobotLink:
         self._pending: dict[int, tuple[threading.Event, list]] = {}
         self._ids = itertools.count(1)
         self._sock: socket.socket | None = None
+        self._leftover: list[bytes] = []
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -229,14 +230,13 @@ class RobotLink:
                 raise LinkError("the agent closed the connection")
             bodies = self._reader.feed(data)
             if bodies:
-                self._leftover = bodies[1:]
+                self._leftover = bodies[1:]  # frames that came with the welcome
                 return decode_body(bodies[0])
 
     def _serve(self) -> None:
         self._sock.settimeout(0.25)
-        pending = [decode_body(b) for b in getattr(self, "_leftover", [])]
-        for msg in pending:
-            self._dispatch(msg)
+        for body in self._leftover:
+            self._dispatch(decode_body(body))
         next_ping = 0.0
         while not self._stop.is_set():
             now = time.monotonic()

@@ -3,6 +3,7 @@ agent (whose deadman is the backstop), e-stop, and the drive page (touch, keyboa
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -91,7 +92,7 @@ class RateLimit:
 class Teleop:
     def __init__(self, package):
         self.pkg = package
-        self.leases = Leases(timeout_s=30)
+        self.leases = Leases(timeout_s=lambda: self.settings.lease_timeout_s)
         self.rate = RateLimit()
 
     @property
@@ -103,7 +104,6 @@ class Teleop:
 
     def state(self, robot: str) -> dict:
         link = self.link(robot)
-        self.leases.timeout_s = self.settings.lease_timeout_s
         lease = self.leases.get(robot).public()
         if link is None:
             raise KeyError(robot)
@@ -142,18 +142,25 @@ class Teleop:
         return None
 
 
+def for_robot(handler):
+    """Resolve ``data["robot"]`` to a linked robot's name, or answer not_found."""
+
+    @functools.wraps(handler)
+    def wrapper(self, data=None):
+        robot = data.get("robot") if isinstance(data, dict) else None
+        if not isinstance(robot, str) or self.t.link(robot) is None:
+            return _error("not_found", f"no robot {robot!r}", 404)
+        return handler(self, robot, data)
+
+    return wrapper
+
+
 class TeleopNamespace(PackageNamespace):
     def __init__(self, teleop: Teleop):
         super().__init__("/teleop")
         self.t = teleop
 
     # helpers
-    def _robot(self, data):
-        robot = data.get("robot") if isinstance(data, dict) else None
-        if not isinstance(robot, str) or self.t.link(robot) is None:
-            return None, _error("not_found", f"no robot {robot!r}", 404)
-        return robot, None
-
     def _broadcast(self, robot: str) -> None:
         try:
             self.emit("state", self.t.state(robot), room=f"robot:{robot}")
@@ -170,20 +177,16 @@ class TeleopNamespace(PackageNamespace):
 
     # events
     @require("teleop.view")
-    def on_join(self, data=None):
-        robot, err = self._robot(data)
-        if err:
-            return err
+    @for_robot
+    def on_join(self, robot, data):
         from flask_socketio import join_room
 
         join_room(f"robot:{robot}")
         return {"ok": True, "state": self.t.state(robot)}
 
     @require("teleop.drive")
-    def on_acquire(self, data=None):
-        robot, err = self._robot(data)
-        if err:
-            return err
+    @for_robot
+    def on_acquire(self, robot, data):
         me = socket_principal().name
         try:
             self.t.leases.acquire(robot, me, request.sid)
@@ -195,20 +198,16 @@ class TeleopNamespace(PackageNamespace):
         return {"ok": True}
 
     @require("teleop.drive")
-    def on_release(self, data=None):
-        robot, err = self._robot(data)
-        if err:
-            return err
+    @for_robot
+    def on_release(self, robot, data):
         if self.t.leases.release(robot, socket_principal().name):
             self._stop(robot)
         self._broadcast(robot)
         return {"ok": True}
 
     @require("teleop.drive")
-    def on_grant(self, data=None):
-        robot, err = self._robot(data)
-        if err:
-            return err
+    @for_robot
+    def on_grant(self, robot, data):
         to = data.get("to")
         if not isinstance(to, str) or not to:
             return _error("invalid", "give 'to': the user who gets control")
@@ -223,10 +222,8 @@ class TeleopNamespace(PackageNamespace):
         return {"ok": True}
 
     @require("teleop.override")
-    def on_takeover(self, data=None):
-        robot, err = self._robot(data)
-        if err:
-            return err
+    @for_robot
+    def on_takeover(self, robot, data):
         self._stop(robot)
         _, previous = self.t.leases.take_over(robot, socket_principal().name, request.sid)
         audit("teleop_takeover", robot, previous=previous)
@@ -234,10 +231,8 @@ class TeleopNamespace(PackageNamespace):
         return {"ok": True, "previous": previous}
 
     @require("teleop.drive")
-    def on_drive(self, data=None):
-        robot, err = self._robot(data)
-        if err:
-            return err
+    @for_robot
+    def on_drive(self, robot, data):
         me, sid = socket_principal().name, request.sid
         s = self.t.settings
         if not self.t.rate.allow(sid, s.command_rate_hz * 1.5):
@@ -273,19 +268,15 @@ class TeleopNamespace(PackageNamespace):
                 "robot_ms": round((time.monotonic() - sent) * 1000, 2)}
 
     @require("teleop.drive")
-    def on_stop(self, data=None):
-        robot, err = self._robot(data)
-        if err:
-            return err
+    @for_robot
+    def on_stop(self, robot, data):
         if self.t.leases.get(robot).holder == socket_principal().name:
             self._stop(robot)
         return {"ok": True}
 
     @require("teleop.view")
-    def on_estop(self, data=None):
-        robot, err = self._robot(data)
-        if err:
-            return err
+    @for_robot
+    def on_estop(self, robot, data):
         link = self.t.link(robot)
         try:
             link.estop(f"e-stop by {socket_principal().name}")
@@ -297,10 +288,8 @@ class TeleopNamespace(PackageNamespace):
         return {"ok": True}
 
     @require("teleop.override")
-    def on_clear_estop(self, data=None):
-        robot, err = self._robot(data)
-        if err:
-            return err
+    @for_robot
+    def on_clear_estop(self, robot, data):
         try:
             self.t.link(robot).clear_estop()
         except Exception as exc:
@@ -331,9 +320,6 @@ def create_blueprint(teleop: Teleop) -> ApiBlueprint:
     return api
 
 
-_teleop: dict[str, Teleop] = {}
-
-
 @hookimpl
 def dashboard_settings_model(package):
     return Settings
@@ -342,7 +328,6 @@ def dashboard_settings_model(package):
 @hookimpl
 def dashboard_setup(package):
     teleop = Teleop(package)
-    _teleop[package.id] = teleop
     package.add_blueprint(create_blueprint(teleop))
     package.add_namespace(TeleopNamespace(teleop))
 

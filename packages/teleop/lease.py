@@ -7,6 +7,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 
 @dataclass
@@ -26,8 +27,8 @@ class LeaseError(Exception):
 
 
 class Leases:
-    def __init__(self, timeout_s: float):
-        self.timeout_s = timeout_s
+    def __init__(self, timeout_s: Callable[[], float]):
+        self.timeout_s = timeout_s  # read at every use, so a settings change applies at once
         self._leases: dict[str, Lease] = {}
         self._lock = threading.Lock()
 
@@ -38,7 +39,7 @@ class Leases:
             return lease
 
     def _expire(self, lease: Lease, now: float) -> None:
-        if lease.holder and now - lease.last_active > self.timeout_s:
+        if lease.holder and now - lease.last_active > self.timeout_s():
             lease.holder = lease.sid = None
 
     def acquire(self, robot: str, user: str, sid: str) -> Lease:

@@ -22,6 +22,8 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import cbor2
+
 from ..backends.base import CAMERA_STREAM
 from ..backends.sim.robot import velocity_for_pwm
 from .wire import DeadPeer, WireError, control, read_item, topic, write_item
@@ -48,6 +50,7 @@ class AidoEndpoint:
         self.path_out = self.folder / f"{robot}-out"
         self.log_dir = self.folder / "logs"
         self._stop = threading.Event()
+        self._log = None  # the open episode log, while an episode runs
         self.results: list[dict] = []  # one per episode: name, steps, ended (why), log
 
     async def run(self) -> None:
@@ -163,10 +166,7 @@ class AidoEndpoint:
                     step += 1
                     result["steps"] = step
                     time.sleep(max(0.0, t0 + step * self.dt - time.monotonic()))
-            except EpisodeEnded as exc:
-                result["ended"] = str(exc)
-                raise
-            except (DeadPeer, WireError) as exc:
+            except (EpisodeEnded, DeadPeer, WireError) as exc:
                 result["ended"] = str(exc)
                 raise
             finally:
@@ -208,8 +208,8 @@ class AidoEndpoint:
         return answers
 
     def _record(self, envelope: dict) -> None:
-        if getattr(self, "_log", None) is not None:
-            self._log.write(_cbor(envelope))
+        if self._log is not None:
+            self._log.write(cbor2.dumps(envelope))
             self._log.flush()
 
     # -- the robot ------------------------------------------------------------------------------
@@ -245,12 +245,6 @@ class AidoEndpoint:
         self.agent.backend.apply_velocity(0.0, 0.0)
 
 
-def _cbor(item) -> bytes:
-    import cbor2
-
-    return cbor2.dumps(item)
-
-
 def _short(item) -> str:
     return repr(item)[:200]
 
@@ -280,8 +274,6 @@ def _release_blocked_open(path: Path) -> None:
 
 def read_log(path: Path) -> list[dict]:
     """Every envelope of an episode log, in order."""
-    import cbor2
-
     items = []
     with Path(path).open("rb") as fh:
         decoder = cbor2.CBORDecoder(fh)

@@ -24,10 +24,16 @@ def aido_python():
     return str(AIDO_PYTHON)
 
 
-def run_agent(python, script, fifos, robot="db", *args, timeout=90):
+def fifo_env(fifos, robot="db"):
+    """The environment an AIDO agent container gets: where its two pipes are."""
     env = {**os.environ, "AIDONODE_DATA_IN": str(fifos / f"{robot}-in"),
            "AIDONODE_DATA_OUT": f"fifo:{fifos / f'{robot}-out'}"}
     env.pop("PYTHONPATH", None)
+    return env
+
+
+def run_agent(python, script, fifos, robot="db", *args, timeout=90):
+    env = fifo_env(fifos, robot)
     return subprocess.run([python, str(AGENTS / script), *args], env=env, capture_output=True, text=True,
                           timeout=timeout, cwd=fifos)
 
@@ -77,9 +83,8 @@ def test_unmodified_agent_drives_the_robot_for_100_steps_and_the_log_replays(aid
     first_obs = next(e for e in envelopes if e["topic"] == "observations")["data"]
     assert first_obs["camera"]["jpg_data"][:2] == b"\xff\xd8" and first_obs["odometry"]["timestamp"] > 0
     # replay the log into a fresh run of the same agent: it answers exactly the same commands
-    replayer = subprocess.Popen(
-        [aido_python, str(AGENTS / "agent.py")], cwd=fifos, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        env={**os.environ, "AIDONODE_DATA_IN": str(fifos / "rp-in"), "AIDONODE_DATA_OUT": f"fifo:{fifos / 'rp-out'}"})
+    replayer = subprocess.Popen([aido_python, str(AGENTS / "agent.py")], cwd=fifos, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, env=fifo_env(fifos, "rp"))
     try:
         outcome = replay(logs[0], fifos, "rp")
     finally:
@@ -89,23 +94,14 @@ def test_unmodified_agent_drives_the_robot_for_100_steps_and_the_log_replays(aid
 
 def test_misbehaving_agents_stop_the_robot_and_the_next_agent_is_served(aido_python, aido_robot):
     proc, link, fifos = aido_robot
-    garbage = subprocess.Popen([sys.executable, str(AGENTS / "bad_agent.py"), "garbage"], cwd=fifos,
-                               env={**os.environ, "AIDONODE_DATA_IN": str(fifos / "db-in"),
-                                    "AIDONODE_DATA_OUT": f"fifo:{fifos / 'db-out'}"})
-    try:
-        assert wait_for(lambda: any("protocol violation" in l for l in proc.lines), timeout=15)
-    finally:
-        garbage.kill()
-        garbage.wait()
-    silent = subprocess.Popen([sys.executable, str(AGENTS / "bad_agent.py"), "silent"], cwd=fifos,
-                              env={**os.environ, "AIDONODE_DATA_IN": str(fifos / "db-in"),
-                                   "AIDONODE_DATA_OUT": f"fifo:{fifos / 'db-out'}"})
-    try:
-        assert wait_for(lambda: any("did not answer in time" in l for l in proc.lines), timeout=25)
-    finally:
-        silent.kill()
-        silent.wait()
-    aborting = run_agent(aido_python, "aborting_agent.py", fifos)
+    for mode, symptom, timeout in (("garbage", "protocol violation", 15), ("silent", "did not answer in time", 25)):
+        bad = subprocess.Popen([sys.executable, str(AGENTS / "bad_agent.py"), mode], cwd=fifos, env=fifo_env(fifos))
+        try:
+            assert wait_for(lambda: any(symptom in l for l in proc.lines), timeout=timeout), mode
+        finally:
+            bad.kill()
+            bad.wait()
+    run_agent(aido_python, "aborting_agent.py", fifos)
     text = "\n".join(proc.lines)
     assert "the agent aborted" in text and "the learner's code has a bug" in text
     assert link.latest["telemetry"].payload["velocity"]["v"] == 0.0
@@ -113,4 +109,3 @@ def test_misbehaving_agents_stop_the_robot_and_the_next_agent_is_served(aido_pyt
     good = run_agent(aido_python, "agent.py", fifos)
     assert good.returncode == 0
     assert wait_for(lambda: any("100 steps, completed" in l for l in episodes(proc)), timeout=10)
-    del aborting
