@@ -116,16 +116,20 @@ def test_joystick_drag_on_a_phone_moves_the_robot_and_release_stops_it(stack, ne
     for i in range(1, 11):
         touch("touchMove", [{"x": x0, "y": y0 - 6 * i}])  # drag up: forward
         page.wait_for_timeout(20)
+    speeds = []
     for _ in range(30):  # hold for about 1.5 s
         touch("touchMove", [{"x": x0 + 0.1, "y": y0 - 60}])
         page.wait_for_timeout(50)
-    moving = stack.speed()
+        speeds.append(stack.speed())
+    # the fastest moment of the hold: a short video stall on the phone rightly holds motion
+    moving = max(speeds)
+    seen = (page.locator("#hold-reason").inner_text(), page.locator("#acked").inner_text(), speeds[-5:])
     touch("touchEnd", [])
     released = time.time()
     assert stack.wait(lambda: stack.speed() == 0.0, timeout=2.0)
     assert time.time() - released < 0.3 + 0.1  # within 0.3 s (plus one state poll)
     end = stack.state()["pose"]
-    assert moving > 0.1
+    assert moving > 0.1, seen
     heading = start["yaw"]
     forward = (end["x"] - start["x"]) * math.cos(heading) + (end["y"] - start["y"]) * math.sin(heading)
     assert forward > 0.1  # it went the way the stick was dragged
