@@ -3,7 +3,7 @@
 from flask_login import current_user as current_principal
 
 from .auth.audit import record as _record
-from .auth.permissions import AccessDenied, check, public, require
+from .auth.permissions import AccessDenied, check, public, require, require_dynamic
 from .cms.hookspecs import hookimpl
 from .cms.package import Package, PackageError
 from .storage import Migration
@@ -24,5 +24,5 @@ def audit(action: str, target: str = "", *, ok: bool = True, **detail) -> None:
 __all__ = [
     "AccessDenied", "ApiBlueprint", "ApiError", "ApiModel", "Migration", "Package", "PackageError",
     "PackageNamespace", "audit", "check", "current_principal", "hookimpl", "not_found", "public",
-    "require", "socket_principal", "still_valid",
+    "require", "require_dynamic", "socket_principal", "still_valid",
 ]

@@ -117,11 +117,13 @@ def _mount_packages(app: Flask, st: DashboardState) -> None:
         try:
             for bp in pkg._blueprints:
                 app.register_blueprint(bp, url_prefix=f"/api/{pkg.id}")
+            for bp in pkg._mounts:
+                app.register_blueprint(bp, url_prefix=f"/{pkg.id}")
             for ns in pkg._namespaces:
                 st.socketio.on_namespace(ns)
         except Exception as exc:
             pkg.fail(f"cannot mount contributions: {loader.describe_exception(exc)}")
-    owners = {bp.name: pkg for pkg in registry.packages.values() for bp in pkg._blueprints}
+    owners = {bp.name: pkg for pkg in registry.packages.values() for bp in pkg._blueprints + pkg._mounts}
 
     @app.before_request
     def _package_must_be_active():

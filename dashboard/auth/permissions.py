@@ -37,8 +37,10 @@ class ReauthRequired(AccessDenied):
     code = "reauth_required"
 
 
-def check(permission: str, principal=None) -> None:
-    """Raise unless ``principal`` (default: the current one) holds ``permission`` right now."""
+def check(permission: str, principal=None, *, recent: bool = True) -> None:
+    """Raise unless ``principal`` (default: the current one) holds ``permission`` right now.
+    With ``recent=False`` a dangerous permission does not ask for a recent login (for reaching
+    what was started under one, e.g. an open editor)."""
     from ..state import state
 
     principal = principal if principal is not None else current_user
@@ -47,7 +49,7 @@ def check(permission: str, principal=None) -> None:
     if not principal.can(permission):
         raise AccessDenied(f"this needs the permission {permission!r}", permission)
     st = state()
-    if permission in st.registry.dangerous_permissions and principal.kind == "session":
+    if recent and permission in st.registry.dangerous_permissions and principal.kind == "session":
         window = st.core_settings().reauth_minutes * 60
         if principal.auth_at is None or now() - principal.auth_at > window:
             raise ReauthRequired("confirm your password to continue", permission)
@@ -88,19 +90,23 @@ def public(fn):
     return fn
 
 
-def require_dynamic(resolve: Callable[..., str | None]) -> Callable:
-    """For generic routes (package pages) whose permission depends on the URL arguments.
-    ``resolve(**view_args)`` returns the permission, or None when the target does not exist."""
+def require_dynamic(resolve: Callable[..., str | None], examples: Callable[[], list] = lambda: [],
+                    *, recent: bool = True) -> Callable:
+    """For generic routes (package pages, proxied services) whose permission depends on the URL
+    arguments. ``resolve(**view_args)`` returns the permission, or None when the target does not
+    exist. ``examples()`` lists ``(view_args, permission)`` for every existing target, so the
+    permission-matrix test can enumerate them."""
 
     def decorate(fn):
         @functools.wraps(fn)
         def wrapper(*args, **kwargs):
             permission = resolve(**kwargs)
             if permission is not None:
-                check(permission)
+                check(permission, recent=recent)
             return fn(*args, **kwargs)
 
         wrapper._permission_resolver = resolve
+        wrapper._permission_examples = examples
         return wrapper
 
     return decorate

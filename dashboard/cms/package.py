@@ -37,6 +37,7 @@ class Package:
         self._registry = registry
         self._blueprints: list[Blueprint] = []
         self._namespaces: list[Any] = []
+        self._mounts: list[Blueprint] = []
 
     # -- identity -------------------------------------------------------------------------
     def permission(self, verb: str) -> str:
@@ -57,6 +58,15 @@ class Package:
         if blueprint.name != self.id and not blueprint.name.startswith(self.id + "_"):
             raise PackageError(f"blueprint name {blueprint.name!r} must be {self.id!r} or start with '{self.id}_'")
         self._blueprints.append(blueprint)
+
+    def add_mount(self, blueprint: Blueprint) -> None:
+        """A blueprint for what is not REST (a reverse proxy, raw streams); it is mounted at
+        ``/<pkg>/``. Its views declare permissions like any other, and unsafe methods are
+        accepted from the dashboard's own origin only (no CSRF token: the client is not ours)."""
+        if blueprint.name != f"{self.id}_mount" and not blueprint.name.startswith(f"{self.id}_mount_"):
+            raise PackageError(f"mount blueprint name {blueprint.name!r} must be '{self.id}_mount' or start with it")
+        blueprint.same_origin_writes = True  # see web.security: Origin check instead of a CSRF token
+        self._mounts.append(blueprint)
 
     def add_namespace(self, namespace) -> None:
         """A Socket.IO namespace (a ``dashboard.api.PackageNamespace``) at ``/<pkg>`` or below."""
@@ -82,6 +92,20 @@ class Package:
         from ..state import state
 
         return state().robots
+
+    @property
+    def data_dir(self) -> Path:
+        """A private folder for this package's files (created on first use)."""
+        from ..state import state
+
+        folder = state().config.data_dir / "package-data" / self.id
+        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+        return folder
+
+    def peers(self) -> list[tuple[str, Path]]:
+        """``(id, folder)`` of every active package, this one included: for packages that read
+        declarations other packages ship (e.g. ``ide-services.toml``)."""
+        return [(p.id, p.folder) for p in self._registry.active()]
 
     @property
     def db(self):

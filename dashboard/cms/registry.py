@@ -98,6 +98,7 @@ class Registry:
             return True
         except Exception as exc:
             pkg._blueprints.clear()
+            pkg._mounts.clear()
             pkg._namespaces.clear()
             self._unload(pkg, loader.describe_exception(exc))
             return False

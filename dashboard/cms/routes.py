@@ -13,7 +13,7 @@ from ..web.security import allow_framing_from
 bp = Blueprint("cms", __name__)
 
 RESERVED_IDS = {"api", "static", "embed", "login", "logout", "setup", "reauth", "healthz",
-                "socket_io", "ide", "pkg"}
+                "socket_io", "pkg"}
 
 
 def _page_permission(pkg: str, page: str) -> str | None:
@@ -22,6 +22,13 @@ def _page_permission(pkg: str, page: str) -> str | None:
         return None
     package, page_def = found
     return package.manifest.permission_name(page_def.permission)
+
+
+def _page_examples(embeddable_only: bool = False) -> list:
+    registry = state().registry
+    return [({"pkg": pkg.id, "page": page.id}, pkg.manifest.permission_name(page.permission))
+            for pkg in registry.active() for page in pkg.manifest.pages
+            if registry.page_available(pkg, page) is None and (page.embeddable or not embeddable_only)]
 
 
 def _render_page(pkg_id: str, page_id: str, embed: bool):
@@ -48,13 +55,13 @@ def _render_page(pkg_id: str, page_id: str, embed: bool):
 
 
 @bp.route("/<pkg>/<page>")
-@require_dynamic(_page_permission)
+@require_dynamic(_page_permission, _page_examples)
 def page(pkg: str, page: str):
     return _render_page(pkg, page, embed=False)
 
 
 @bp.route("/embed/<pkg>/<page>")
-@require_dynamic(_page_permission)
+@require_dynamic(_page_permission, lambda: _page_examples(embeddable_only=True))
 def embed_page(pkg: str, page: str):
     found = state().registry.page(pkg, page)
     if found is None or not found[1].embeddable:

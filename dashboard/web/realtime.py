@@ -49,7 +49,7 @@ def socket_principal():
     return principal
 
 
-def still_valid(principal, permission: str) -> bool:
+def still_valid(principal, permission: str, *, recent: bool = True) -> bool:
     """Re-resolve a principal from its credential (session row, token or grant) and check it
     still holds ``permission``; for long-running streams. Needs an app context."""
     from ..auth.identity import principal_for_credential, principal_for_session
@@ -63,7 +63,7 @@ def still_valid(principal, permission: str) -> bool:
     if fresh is None:
         return False
     try:
-        check(permission, fresh)
+        check(permission, fresh, recent=recent)
         return True
     except AccessDenied:
         return False

@@ -34,6 +34,20 @@ def content_security_policy(frame_ancestors: str) -> str:
     ])
 
 
+def same_origin_only() -> None:
+    """Refuse a cookie-authenticated request a browser sent from another site (for routes whose
+    client cannot carry our CSRF token). Browsers send Sec-Fetch-Site or Origin on unsafe
+    requests and WebSocket upgrades; a request with neither is not from a browser page."""
+    from werkzeug.exceptions import Forbidden
+
+    site = request.headers.get("Sec-Fetch-Site")
+    origin = request.headers.get("Origin")
+    if site is not None and site not in ("same-origin", "none"):
+        raise Forbidden("cross-site request refused")
+    if origin is not None and origin != request.host_url.rstrip("/"):
+        raise Forbidden(f"request from origin {origin} refused")
+
+
 def allow_framing_from(origins: list[str]) -> None:
     """Called by embed views: this response may be framed by the configured origins."""
     g.frame_ancestors = " ".join(["'self'", *origins])
@@ -55,7 +69,11 @@ def register(app) -> None:
         # Bearer credentials are not sent by browsers on their own, so they cannot be forged
         # cross-site; everything authenticated by the cookie must carry the CSRF token.
         if request.method in UNSAFE and not request.headers.get("Authorization", "").startswith("Bearer "):
-            csrf.protect()
+            blueprint = app.blueprints.get(request.blueprint or "")
+            if getattr(blueprint, "same_origin_writes", False):
+                same_origin_only()  # package mounts serve third-party clients (an editor, noVNC)
+            else:
+                csrf.protect()
 
     @app.after_request
     def _headers(resp):

@@ -28,23 +28,21 @@ def expected_grants(app):
 
 def cases(app):
     """(method, url, permission or None for public) for every rule and method."""
-    registry = app.extensions[EXTENSION].registry
     out = []
-    for rule in app.url_map.iter_rules():
+    with app.app_context():
+        rules = list(app.url_map.iter_rules())
+        examples = {rule.endpoint: app.view_functions[rule.endpoint]._permission_examples()
+                    for rule in rules if hasattr(app.view_functions[rule.endpoint], "_permission_examples")}
+    for rule in rules:
         view = app.view_functions[rule.endpoint]
         for method in sorted(rule.methods & METHODS):
             if rule.endpoint in PUBLIC_ENDPOINTS or getattr(view, "_public", False):
                 url = re.sub(r"<(?:\w+:)?(\w+)>", lambda m: SAMPLE.get(m.group(1), "x"), rule.rule)
                 out.append((method, url, None))
-            elif hasattr(view, "_permission_resolver"):  # generic package page routes
-                for pkg in registry.active():
-                    for page in pkg.manifest.pages:
-                        url = rule.rule.replace("<pkg>", pkg.id).replace("<page>", page.id)
-                        if "embed" in rule.rule and not page.embeddable:
-                            continue
-                        if registry.page_available(pkg, page) is not None:
-                            continue
-                        out.append((method, url, pkg.manifest.permission_name(page.permission)))
+            elif hasattr(view, "_permission_resolver"):  # generic routes: pages, proxied services
+                for args, permission in examples[rule.endpoint]:
+                    url = re.sub(r"<(?:\w+:)?(\w+)>", lambda m: str(args.get(m.group(1), "x")), rule.rule)
+                    out.append((method, url, permission))
             else:
                 url = re.sub(r"<(?:\w+:)?(\w+)>", lambda m: SAMPLE.get(m.group(1), "x"), rule.rule)
                 out.append((method, url, view._permission))

@@ -1,0 +1,231 @@
+"""IDE gateway hooks: the services REST API, the ``/ide/<service>/`` proxy, the launch page."""
+
+from __future__ import annotations
+
+import secrets
+from typing import Literal
+
+from flask import Blueprint, abort, url_for
+from pydantic import BaseModel, Field
+
+from dashboard.api import ApiBlueprint, ApiError, audit, check, current_principal, hookimpl, not_found, \
+    require_dynamic, still_valid
+
+from . import proxy
+from .instances import READY, Manager, StartRefused
+from .runners.docker import DockerRunner
+from .runners.local import LocalRunner
+from .services import discover
+
+
+class Settings(BaseModel):
+    runner: Literal["auto", "local", "docker"] = Field(
+        "auto", title="Runner", description="auto: Docker when the image is on this machine, else local processes")
+    idle_minutes: float = Field(30, gt=0, le=24 * 60, title="Stop a service after this many idle minutes")
+    max_instances: int = Field(4, ge=1, le=64, title="Most IDE services running at once")
+    workspace_root: str = Field("", title="Workspaces folder", description="Default: <data dir>/package-data/ide/workspaces")
+    programs: dict[str, str] = Field(default_factory=dict, title="Program paths",
+                                     description="e.g. code-server = /opt/code-server/bin/code-server")
+    docker_url: str = Field("", title="Docker engine URL", description="Default: DOCKER_HOST or the local socket")
+    docker_image: str = Field("robot-dashboard/ide:latest", title="Docker image for services")
+    docker_memory_mb: int = Field(2048, ge=64, le=65536, title="Memory limit per container (MB)")
+    docker_cpus: float = Field(1.5, gt=0, le=64, title="CPU limit per container (cores)")
+    docker_pids: int = Field(512, ge=16, le=65536, title="Process limit per container")
+    docker_user: str = Field("", title="User inside the container (default: the image's)")
+    docker_mounts: list[str] = Field(default_factory=list, title="Extra mounts (host:container[:ro|rw])")
+
+
+class ServiceState(BaseModel):
+    id: str
+    title: str
+    description: str
+    scope: str
+    state: str  # stopped | starting | ready | failed
+    error: str | None = None
+    problems: list[str] = Field(default_factory=list, description="Why it cannot start on this machine")
+    runner: str | None = None
+    url: str = Field(description="Where the launch link opens (through the proxy)")
+    started_at: float | None = None
+    ready_at: float | None = None
+    idle_s: float | None = None
+
+
+class Logs(BaseModel):
+    service: str
+    text: str
+
+
+_managers: dict[str, Manager] = {}
+
+
+def manager() -> Manager:
+    return _managers["ide"]
+
+
+def _spec(service: str):
+    spec = manager().specs.get(service)
+    if spec is None:
+        raise not_found(f"IDE service {service!r}")
+    return spec
+
+
+def _proxy_prefix(service: str) -> str:
+    return url_for("ide_mount.proxy_root", service=service)
+
+
+def describe(spec, user: str) -> dict:
+    mgr = manager()
+    inst = mgr.get(spec, user)
+    open_path = spec.open_path.format(proxy_path=_proxy_prefix(spec.id).lstrip("/")).lstrip("/")
+    out = {"id": spec.id, "title": spec.title, "description": spec.description, "scope": spec.scope,
+           "state": "stopped", "problems": mgr.problems(spec) if inst is None else [],
+           "runner": mgr.runner_for(spec) if inst is None else inst.runner,
+           "url": _proxy_prefix(spec.id) + open_path}
+    if inst is not None:
+        out.update(state=inst.state, error=inst.error, started_at=inst.started_at, ready_at=inst.ready_at,
+                   idle_s=round(inst.idle_s(), 1))
+    return out
+
+
+def visible_specs():
+    return [s for s in manager().specs.values() if current_principal.can(s.permission)]
+
+
+def create_api(package) -> ApiBlueprint:
+    api = ApiBlueprint("ide", __name__)
+    view = package.permission("view")
+
+    @api.get("/services", permission=view, response=list[ServiceState],
+             summary="The IDE services the caller may use, with their state and proxy URL")
+    def services():
+        return [describe(s, current_principal.name) for s in visible_specs()]
+
+    def _control(service: str, action: str):
+        spec = _spec(service)
+        check(spec.permission)  # dangerous: needs a recent login
+        mgr = manager()
+        mgr.base_paths.setdefault(spec.id, _proxy_prefix(spec.id))
+        try:
+            if action in ("stop", "restart"):
+                mgr.stop(spec, current_principal.name)
+            if action in ("start", "restart"):
+                mgr.start(spec, current_principal.name)
+        except StartRefused as exc:
+            audit(f"ide.{action}", spec.id, ok=False, reason=str(exc))
+            raise ApiError(exc.status, "cannot_start", str(exc)) from exc
+        audit(f"ide.{action}", spec.id)
+        return describe(spec, current_principal.name)
+
+    @api.post("/services/<service>/start", permission=view, response=ServiceState, status=202,
+              summary="Start a service (needs its permission and a recent login); returns at once")
+    def start(service: str):
+        return _control(service, "start")
+
+    @api.post("/services/<service>/stop", permission=view, response=ServiceState,
+              summary="Stop the caller's instance of a service (shared ones for everyone)")
+    def stop(service: str):
+        return _control(service, "stop")
+
+    @api.post("/services/<service>/restart", permission=view, response=ServiceState, status=202,
+              summary="Stop and start again")
+    def restart(service: str):
+        return _control(service, "restart")
+
+    @api.get("/services/<service>/logs", permission=view, response=Logs,
+             summary="The last lines of the caller's instance output")
+    def logs(service: str):
+        spec = _spec(service)
+        check(spec.permission, recent=False)
+        inst = manager().get(spec, current_principal.name)
+        return {"service": spec.id, "text": manager().logs(inst) if inst else ""}
+
+    return api
+
+
+def _service_permission(service: str, subpath: str = "") -> str | None:
+    spec = manager().specs.get(service)
+    return spec.permission if spec else None
+
+
+def _service_examples() -> list:
+    return [({"service": s.id, "subpath": ""}, s.permission) for s in manager().specs.values()]
+
+
+def create_mount() -> Blueprint:
+    bp = Blueprint("ide_mount", __name__)
+    methods = ["GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"]
+
+    # Reaching a running service needs its permission on a live session, checked on every
+    # request and every half second on WebSockets; the recent login was asked for at start.
+    @bp.route("/<service>/", defaults={"subpath": ""}, methods=methods, endpoint="proxy_root")
+    @bp.route("/<service>/<path:subpath>", methods=methods)
+    @bp.route("/<service>/", defaults={"subpath": ""}, websocket=True, endpoint="proxy_root_ws")
+    @bp.route("/<service>/<path:subpath>", websocket=True, endpoint="proxy_ws")
+    @require_dynamic(_service_permission, _service_examples, recent=False)
+    def proxy_view(service: str, subpath: str):
+        spec = manager().specs.get(service)
+        if spec is None:
+            abort(404, f"no IDE service {service!r}")
+        inst = manager().get(spec, current_principal.name)
+        if inst is None or inst.state != READY:
+            state = inst.state if inst else "stopped"
+            abort(503, f"{spec.title} is {state}; start it from the IDE page")
+        inst.touch()
+        if proxy.is_websocket():
+            from dashboard.web.security import same_origin_only
+
+            same_origin_only()
+            principal = current_principal._get_current_object()
+            inst.connections += 1
+            try:
+                return proxy.forward_websocket(
+                    inst.port, subpath, on_activity=inst.touch,
+                    still_allowed=lambda: still_valid(principal, spec.permission, recent=False)
+                    and manager().get(spec, principal.name) is inst)
+            finally:
+                inst.connections -= 1
+        from dashboard.web.security import allow_framing_from
+
+        allow_framing_from([])  # the launch page may show it in a frame; the CSP is the service's own
+        resp = proxy.forward_http(inst.port, subpath, _proxy_prefix(service), on_activity=inst.touch)
+        resp.headers.add("Content-Security-Policy", "frame-ancestors 'self'")
+        return resp
+
+    return bp
+
+
+@hookimpl
+def dashboard_settings_model(package):
+    return Settings
+
+
+@hookimpl
+def dashboard_setup(package):
+    log = package.log
+    specs = discover(package.peers(), log)
+    id_file = package.data_dir / "install-id"
+    if not id_file.exists():
+        id_file.write_text(secrets.token_hex(6))
+    install_id = id_file.read_text().strip()
+    settings = lambda: package.settings or Settings()  # noqa: E731
+    runners = {"local": LocalRunner(package.data_dir / "local-instances.json", log),
+               "docker": DockerRunner(install_id, settings, log)}
+    mgr = Manager(specs, settings, runners, package.data_dir, log)
+    mgr.cleanup_orphans()
+    mgr.start_reaper()
+    _managers[package.id] = mgr
+    package.add_blueprint(create_api(package))
+    package.add_mount(create_mount())
+
+
+@hookimpl
+def dashboard_page_context(package, page):
+    return {"services": [describe(s, current_principal.name) for s in visible_specs()],
+            "services_url": url_for("ide.services")}
+
+
+@hookimpl
+def dashboard_shutdown(package):
+    mgr = _managers.pop(package.id, None)
+    if mgr is not None:
+        mgr.shutdown()

@@ -1,0 +1,153 @@
+"""The reverse proxy behind ``/ide/<service>/``: HTTP and WebSocket to a running instance on
+127.0.0.1. The dashboard's own credentials (session cookie, bearer token) never reach the
+service, and a service cannot set cookies under the dashboard's names."""
+
+from __future__ import annotations
+
+import http.client
+import threading
+from http.cookies import SimpleCookie
+from typing import Callable
+
+import simple_websocket
+from flask import Response, request, stream_with_context
+
+HOP_BY_HOP = {"connection", "keep-alive", "proxy-authenticate", "proxy-authorization", "te", "trailer",
+              "transfer-encoding", "upgrade", "host", "content-length"}
+DASHBOARD_COOKIES = {"rd_session", "rd_embed", "session"}
+CHUNK = 64 * 1024
+VALIDITY_CHECK_S = 0.5
+
+
+def is_websocket() -> bool:
+    return request.headers.get("Upgrade", "").lower() == "websocket"
+
+
+def _upstream_cookies() -> str | None:
+    jar = SimpleCookie()
+    try:
+        jar.load(request.headers.get("Cookie", ""))
+    except Exception:
+        return None
+    kept = [f"{k}={m.coded_value}" for k, m in jar.items() if k not in DASHBOARD_COOKIES]
+    return "; ".join(kept) or None
+
+
+def _request_headers() -> list[tuple[str, str]]:
+    out = []
+    for name, value in request.headers.items():
+        low = name.lower()
+        if low in HOP_BY_HOP or low in ("cookie", "authorization") or low.startswith("sec-websocket"):
+            continue
+        out.append((name, value))
+    cookies = _upstream_cookies()
+    if cookies:
+        out.append(("Cookie", cookies))
+    out.append(("X-Forwarded-Proto", request.scheme))
+    out.append(("X-Forwarded-Prefix", request.script_root))
+    return out
+
+
+def _target(subpath: str) -> str:
+    query = request.query_string.decode("latin-1")
+    return "/" + subpath + (f"?{query}" if query else "")
+
+
+def _response_headers(upstream: http.client.HTTPResponse, prefix: str) -> list[tuple[str, str]]:
+    out = []
+    for name, value in upstream.getheaders():
+        low = name.lower()
+        if low in HOP_BY_HOP or low == "x-frame-options":
+            continue
+        if low == "location" and value.startswith("/") and not value.startswith("//"):
+            value = prefix.rstrip("/") + value  # a service that thinks it is at the root
+        if low == "set-cookie" and value.split("=", 1)[0].strip() in DASHBOARD_COOKIES:
+            continue
+        out.append((name, value))
+    if upstream.getheader("Content-Length") is not None:
+        out.append(("Content-Length", upstream.getheader("Content-Length")))
+    return out
+
+
+def forward_http(port: int, subpath: str, prefix: str, on_activity: Callable[[], None]) -> Response:
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=60)
+    body = request.get_data() if request.method not in ("GET", "HEAD") else None
+    try:
+        conn.request(request.method, _target(subpath), body=body, headers=dict(_request_headers()))
+        upstream = conn.getresponse()
+    except OSError as exc:
+        conn.close()
+        return Response(f"the service does not answer: {exc}", status=502, mimetype="text/plain")
+
+    def stream():
+        try:
+            while chunk := upstream.read1(CHUNK):
+                on_activity()
+                yield chunk
+        finally:
+            conn.close()
+
+    resp = Response(stream_with_context(stream()) if request.method != "HEAD" else b"",
+                    status=upstream.status, headers=_response_headers(upstream, prefix), direct_passthrough=True)
+    if request.method == "HEAD":
+        conn.close()
+    return resp
+
+
+class _UpgradedResponse(Response):
+    """Returned after a WebSocket ended: the server must not write an HTTP response on it."""
+
+    def __init__(self, mode: str):
+        super().__init__()
+        self.mode = mode
+
+    def __call__(self, environ, start_response):
+        if self.mode == "werkzeug":
+            raise ConnectionError("websocket closed")  # Werkzeug then drops the connection quietly
+        if self.mode == "gunicorn":
+            raise StopIteration()
+        return []
+
+
+def forward_websocket(port: int, subpath: str, still_allowed: Callable[[], bool],
+                      on_activity: Callable[[], None]) -> Response:
+    offered = [p.strip() for p in request.headers.get("Sec-WebSocket-Protocol", "").split(",") if p.strip()]
+    headers = [(k, v) for k, v in _request_headers() if k.lower() not in ("origin", "sec-fetch-site",
+                                                                           "sec-fetch-mode", "sec-fetch-dest")]
+    try:
+        upstream = simple_websocket.Client.connect(f"ws://127.0.0.1:{port}{_target(subpath)}",
+                                                   subprotocols=offered or None, headers=headers,
+                                                   receive_bytes=CHUNK)
+    except Exception as exc:
+        return Response(f"the service refused the WebSocket: {exc}", status=502, mimetype="text/plain")
+    client = simple_websocket.Server.accept(request.environ, subprotocols=[upstream.subprotocol]
+                                            if upstream.subprotocol else None, receive_bytes=CHUNK)
+
+    def service_to_browser():
+        try:
+            while True:
+                data = upstream.receive()
+                on_activity()
+                client.send(data)
+        except (simple_websocket.ConnectionClosed, OSError):
+            pass
+        finally:
+            client.close()
+
+    pump = threading.Thread(target=service_to_browser, name="ide-ws", daemon=True)
+    pump.start()
+    try:
+        while True:
+            data = client.receive(timeout=VALIDITY_CHECK_S)
+            if not still_allowed():  # logged out, expired or lost the permission: cut it now
+                client.close(1008, "session ended")
+                break
+            if data is not None:
+                on_activity()
+                upstream.send(data)
+    except (simple_websocket.ConnectionClosed, OSError):
+        pass
+    finally:
+        upstream.close()
+        pump.join(2.0)
+    return _UpgradedResponse(client.mode)
