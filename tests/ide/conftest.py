@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
-
+import io
+import os
+import shutil
+import signal
+import subprocess
+import tarfile
+import tempfile
 from pathlib import Path
 
+import psutil
 import pytest
 import requests
-from helpers import PASSWORD, cli, csrf_from, wait_for
+from helpers import PASSWORD, ROOT, cli, csrf_from, wait_for
 
 ECHO_IDE = Path(__file__).resolve().parent.parent / "data" / "ide" / "echo_ide"
 USERS = [("dev", "developer"), ("dev2", "developer"), ("op", "operator"), ("val", "viewer")]
@@ -61,3 +68,71 @@ def gateway(live_server):
     return _start
 
 
+
+
+TEST_IMAGE = "rd-test/host-python:latest"
+
+
+def _rootfs_tar() -> bytes:
+    """A rootfs with no programs of its own: the host's /usr is mounted read-only at run time
+    (no registry is reachable here, and the host's Python runs the test service)."""
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w") as tar:
+        for name, target in [("bin", "usr/bin"), ("sbin", "usr/sbin"), ("lib", "usr/lib"), ("lib64", "usr/lib64")]:
+            info = tarfile.TarInfo(name)
+            info.type, info.linkname = tarfile.SYMTYPE, target
+            tar.addfile(info)
+        for name, mode in [("usr", 0o755), ("tmp", 0o1777), ("etc", 0o755), ("proc", 0o555), ("sys", 0o555),
+                           ("dev", 0o755), ("workspace", 0o755), ("instance", 0o755)]:
+            info = tarfile.TarInfo(name)
+            info.type, info.mode = tarfile.DIRTYPE, mode
+            tar.addfile(info)
+        for name, text in [("etc/passwd", "root:x:0:0:root:/root:/bin/sh\n"), ("etc/group", "root:x:0:\n")]:
+            data = text.encode()
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            tar.addfile(info, io.BytesIO(data))
+    return buf.getvalue()
+
+
+@pytest.fixture(scope="session")
+def docker_engine():
+    """A real dockerd with loopback-only flags (no bridge, no iptables), and a local test image.
+    Yields (DOCKER_HOST, client); at the end no container may be left and the engine stops."""
+    if os.geteuid() != 0:
+        pytest.skip("starting a Docker engine needs root on this machine")
+    import docker
+
+    folder = Path(tempfile.mkdtemp(prefix="rd-dockerd-"))  # short: the engine puts sockets in it
+    started = subprocess.run([str(ROOT / "scripts" / "dockerd-loopback"), str(folder)], capture_output=True,
+                             text=True, timeout=60)
+    assert started.returncode == 0, started.stderr
+    host = started.stdout.strip().splitlines()[-1]
+    pid = int((folder / "dockerd.pid").read_text())
+    client = docker.DockerClient(base_url=host)
+    try:
+        assert wait_for(lambda: _pings(client), 30, 0.2), (folder / "dockerd.log").read_text()[-2000:]
+        client.api.import_image_from_data(_rootfs_tar(), repository=TEST_IMAGE.split(":")[0], tag="latest")
+        yield host, client
+        leftovers = [c.name for c in client.containers.list(all=True)]
+        assert leftovers == [], f"containers left behind: {leftovers}"
+    finally:
+        for container in client.containers.list(all=True):
+            container.remove(force=True)
+        client.close()
+        os.kill(pid, signal.SIGTERM)
+        assert wait_for(lambda: not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE, 30)
+        subprocess.run(["umount", "-R", str(folder / "root")], capture_output=True)
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _pings(client) -> bool:
+    try:
+        return client.ping()
+    except Exception:
+        return False
+
+
+def docker_settings(host: str, image: str = TEST_IMAGE) -> str:
+    return (f'[packages.ide]\nrunner = "docker"\ndocker_url = "{host}"\ndocker_image = "{image}"\n'
+            'docker_mounts = ["/usr:/usr:ro", "/etc/ld.so.cache:/etc/ld.so.cache:ro"]\n')
