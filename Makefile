@@ -6,10 +6,14 @@ DATA_DIR ?= .data
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 PYTEST_ARGS ?=
-# Debian packages the test suite drives for real (a browser for the e2e tests).
-TEST_DEBS := chromium
+# Debian packages the test suite drives for real: a browser, a Docker engine, the VNC desktop
+# stack, and what building code-server's native modules needs.
+TEST_DEBS := chromium docker.io xvfb x11vnc websockify novnc \
+	build-essential pkg-config libkrb5-dev libx11-dev libxkbfile-dev libsecret-1-dev ripgrep
+CODE_SERVER_VERSION ?= 4.100.3
+CODE_SERVER := .tools/code-server/bin/code-server
 
-.PHONY: run test install install-test vendor system-test-deps check-prereqs clean
+.PHONY: run test install install-test install-code-server vendor system-test-deps check-prereqs clean
 
 run: install
 	BIN=$(BIN) DATA_DIR=$(DATA_DIR) HOST=$(HOST) PORT=$(PORT) scripts/run-dev.sh
@@ -51,17 +55,22 @@ $(AIDO_VENV)/.installed: | check-prereqs
 	$(AIDO_VENV)/bin/python -m pip install --quiet zuper-nodes-z6 aido-protocols-daffy
 	touch $@
 
-install-test: vendor system-test-deps $(VENV)/.installed-test $(AIDO_VENV)/.installed
+# code-server (VS Code in the browser) from the npm registry, for the IDE page and its tests.
+$(CODE_SERVER): | check-prereqs
+	scripts/install-code-server.sh .tools/code-server $(CODE_SERVER_VERSION)
+
+install-code-server: $(CODE_SERVER)
+
+install-test: vendor system-test-deps $(VENV)/.installed-test $(AIDO_VENV)/.installed $(CODE_SERVER)
 
 # As root on Debian/Ubuntu, install what the tests drive for real when it is missing.
 system-test-deps:
 	@missing=""; for p in $(TEST_DEBS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-	    echo "installing Debian packages:$$missing"; \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
+	    scripts/apt-install.sh $$missing; \
 	  else echo "missing Debian packages:$$missing (install them, or run make test as root)"; fi; \
 	fi
 
 clean:
-	rm -rf $(VENV) $(AIDO_VENV) node_modules static/vendor build dist *.egg-info
+	rm -rf $(VENV) $(AIDO_VENV) node_modules static/vendor build dist *.egg-info .tools

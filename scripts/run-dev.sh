@@ -11,6 +11,9 @@ ROBOT=${ROBOT:-duckiebot}
 MAP=${MAP:-loop}
 BACKEND=${BACKEND:-sim}
 mkdir -p "$DATA_DIR"
+# code-server from `make install-code-server`, for the IDE page
+CODE_SERVER_BIN="$(cd "$(dirname "$0")/.." && pwd)/.tools/code-server/bin"
+[ -d "$CODE_SERVER_BIN" ] && export PATH="$CODE_SERVER_BIN:$PATH"
 SOCK="$DATA_DIR/agent.sock"
 TOKEN="$DATA_DIR/agent.token"
 

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import ctypes
 import shutil
+import time
 from pathlib import Path
 
+import psutil
 import pytest
 
 from dashboard.app import create_app
@@ -13,6 +16,46 @@ from dashboard.config import load_config
 from dashboard.state import EXTENSION
 
 from helpers import HELLO, PASSWORD, ROLES, csrf_from, login
+
+
+PR_SET_CHILD_SUBREAPER = 36
+
+
+def pytest_configure(config):
+    # Whatever a test starts and loses (a service a killed dashboard left behind) re-parents to
+    # this process instead of init, so the check at the end of the suite sees it.
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0)
+
+
+def _leftovers() -> list[psutil.Process]:
+    alive = []
+    for proc in psutil.Process().children(recursive=True):
+        try:
+            if proc.status() != psutil.STATUS_ZOMBIE:
+                alive.append(proc)
+        except psutil.NoSuchProcess:
+            pass
+    return alive
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """No process may outlive the suite (dashboards, agents, IDE services, engines, browsers)."""
+    deadline = time.monotonic() + 5
+    while _leftovers() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = _leftovers()
+    if not left:
+        return
+    report = session.config.pluginmanager.get_plugin("terminalreporter")
+    for proc in left:
+        try:
+            line = f"left running after the suite: pid {proc.pid} {' '.join(proc.cmdline())[:200]}"
+            proc.kill()
+        except psutil.Error:
+            continue
+        if report:
+            report.write_line(line, red=True)
+    session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 @pytest.fixture

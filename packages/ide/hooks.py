@@ -70,7 +70,7 @@ def _spec(service: str):
 
 
 def _proxy_prefix(service: str) -> str:
-    return url_for("ide_mount.proxy_root", service=service)
+    return url_for("ide_mount.proxy_root", service=service)  # the services are declared, so it exists
 
 
 def describe(spec, user: str) -> dict:
@@ -151,16 +151,18 @@ def _service_examples() -> list:
     return [({"service": s.id, "subpath": ""}, s.permission) for s in manager().specs.values()]
 
 
-def create_mount() -> Blueprint:
+def create_mount(service_ids: list[str]) -> Blueprint:
     bp = Blueprint("ide_mount", __name__)
     methods = ["GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"]
+    # Only declared services have a URL (and /ide/<page> stays the package's pages).
+    service = f"<any({', '.join(service_ids)}):service>"
 
     # Reaching a running service needs its permission on a live session, checked on every
     # request and every half second on WebSockets; the recent login was asked for at start.
-    @bp.route("/<service>/", defaults={"subpath": ""}, methods=methods, endpoint="proxy_root")
-    @bp.route("/<service>/<path:subpath>", methods=methods)
-    @bp.route("/<service>/", defaults={"subpath": ""}, websocket=True, endpoint="proxy_root_ws")
-    @bp.route("/<service>/<path:subpath>", websocket=True, endpoint="proxy_ws")
+    @bp.route(f"/{service}/", defaults={"subpath": ""}, methods=methods, endpoint="proxy_root")
+    @bp.route(f"/{service}/<path:subpath>", methods=methods)
+    @bp.route(f"/{service}/", defaults={"subpath": ""}, websocket=True, endpoint="proxy_root_ws")
+    @bp.route(f"/{service}/<path:subpath>", websocket=True, endpoint="proxy_ws")
     @require_dynamic(_service_permission, _service_examples, recent=False)
     def proxy_view(service: str, subpath: str):
         spec = manager().specs.get(service)
@@ -215,7 +217,12 @@ def dashboard_setup(package):
     mgr.start_reaper()
     _managers[package.id] = mgr
     package.add_blueprint(create_api(package))
-    package.add_mount(create_mount())
+    pages = {p.id for p in package.manifest.pages}
+    for clash in pages & set(specs):
+        log.error("IDE service %r has the name of a page of this package; it is ignored", clash)
+        del specs[clash]
+    if specs:
+        package.add_mount(create_mount(sorted(specs)))
 
 
 @hookimpl

@@ -122,8 +122,15 @@ def docker_engine():
         client.close()
         os.kill(pid, signal.SIGTERM)
         assert wait_for(lambda: not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE, 30)
-        subprocess.run(["umount", "-R", str(folder / "root")], capture_output=True)
+        _unmount_below(folder)  # the engine leaves its own network namespace mounted
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def _unmount_below(folder: Path) -> None:
+    points = [line.split()[1] for line in Path("/proc/mounts").read_text().splitlines()
+              if line.split()[1].startswith(str(folder) + "/")]
+    for point in sorted(points, key=len, reverse=True):
+        subprocess.run(["umount", point], capture_output=True)
 
 
 def _pings(client) -> bool:

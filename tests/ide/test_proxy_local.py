@@ -103,7 +103,8 @@ def test_instances_are_per_user_unless_shared(gateway):
     assert dev.get(gw.url + "/ide/echo/").status_code == 200
 
 
-def test_logout_cuts_http_and_an_open_websocket_at_once(gateway):
+@pytest.mark.parametrize("ending", ["logout", "expiry"])
+def test_an_ended_session_loses_http_and_an_open_websocket_at_once(gateway, ending):
     gw = gateway()
     dev = gw.session("dev")
     gw.start(dev, "echo")
@@ -111,12 +112,17 @@ def test_logout_cuts_http_and_an_open_websocket_at_once(gateway):
     ws.send("still here")
     assert ws.recv() == "still here"
     other_tab = gw.session("dev")  # the same user elsewhere keeps access
-    assert dev.post(gw.url + "/logout", allow_redirects=False).status_code in (302, 303)
+    if ending == "logout":
+        assert dev.post(gw.url + "/logout", allow_redirects=False).status_code in (302, 303)
+    else:  # the first session's lifetime runs out (in the real database file)
+        with sqlite3.connect(gw.server.data_dir / "dashboard.db") as db:
+            newest = db.execute("SELECT id FROM sessions ORDER BY created_at DESC LIMIT 1").fetchone()[0]
+            assert db.execute("UPDATE sessions SET expires_at = 0 WHERE id != ?", (newest,)).rowcount == 1
     t0 = time.monotonic()
     ws.settimeout(3)
     with pytest.raises((websocket.WebSocketConnectionClosedException, ConnectionError, OSError)):
         while True:
-            ws.recv()  # returns '' on a close frame with some versions; keep reading until it ends
+            ws.recv()  # some versions return '' on a close frame; read until the socket ends
             if not ws.connected:
                 raise websocket.WebSocketConnectionClosedException("closed")
     assert time.monotonic() - t0 < 1.5
