@@ -37,14 +37,14 @@ def cases(app):
         view = app.view_functions[rule.endpoint]
         for method in sorted(rule.methods & METHODS):
             if rule.endpoint in PUBLIC_ENDPOINTS or getattr(view, "_public", False):
-                url = re.sub(r"<(?:\w+:)?(\w+)>", lambda m: SAMPLE.get(m.group(1), "x"), rule.rule)
+                url = re.sub(r"<(?:[^:<>]+:)?(\w+)>", lambda m: SAMPLE.get(m.group(1), "x"), rule.rule)
                 out.append((method, url, None))
             elif hasattr(view, "_permission_resolver"):  # generic routes: pages, proxied services
                 for args, permission in examples[rule.endpoint]:
-                    url = re.sub(r"<(?:\w+:)?(\w+)>", lambda m: str(args.get(m.group(1), "x")), rule.rule)
+                    url = re.sub(r"<(?:[^:<>]+:)?(\w+)>", lambda m: str(args.get(m.group(1), "x")), rule.rule)
                     out.append((method, url, permission))
             else:
-                url = re.sub(r"<(?:\w+:)?(\w+)>", lambda m: SAMPLE.get(m.group(1), "x"), rule.rule)
+                url = re.sub(r"<(?:[^:<>]+:)?(\w+)>", lambda m: SAMPLE.get(m.group(1), "x"), rule.rule)
                 out.append((method, url, view._permission))
     return out
 
