@@ -21,8 +21,23 @@ def audit(action: str, target: str = "", *, ok: bool = True, **detail) -> None:
     _record(state().db, actor, action, target, ok=ok, ip=request.remote_addr or "", **detail)
 
 
+def support_snapshot() -> dict:
+    """For support bundles: this installation's configuration and settings file, its packages
+    and their state, and the secret values the caller must redact from what it collects."""
+    from .config import read_settings_file
+    from .state import state
+
+    st = state()
+    config = st.config
+    secrets = {st.secret_key}
+    if config.robot_token_file and config.robot_token_file.exists():
+        secrets.add(config.robot_token_file.read_text().strip())
+    return {"config": config.model_dump(mode="json"), "settings_file": read_settings_file(config.settings_file),
+            "packages": st.registry.all_described(), "secrets": {s for s in secrets if s}}
+
+
 __all__ = [
     "AccessDenied", "ApiBlueprint", "ApiError", "ApiModel", "Migration", "Package", "PackageError",
     "PackageNamespace", "audit", "check", "current_principal", "hookimpl", "not_found", "public",
-    "require", "require_dynamic", "socket_principal", "still_valid",
+    "require", "require_dynamic", "socket_principal", "still_valid", "support_snapshot",
 ]

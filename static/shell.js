@@ -156,6 +156,31 @@
     setStatus("offline", "no realtime library");
   }
 
+  // --- alerts from packages (dashboard_alerts), as banners on every page -------------------
+  const alerts = document.getElementById("alerts");
+  async function refreshAlerts() {
+    let list;
+    try { list = await api("GET", alerts.dataset.url); } catch (e) { return; }
+    alerts.replaceChildren(...list.map((a) => {
+      const el = document.createElement("div");
+      el.className = "alert alert-" + a.level;
+      el.dataset.alert = a.id;
+      el.textContent = a.message + " ";
+      if (a.url) {
+        const link = document.createElement("a");
+        link.href = a.url;
+        link.textContent = "Details";
+        el.append(link);
+      }
+      return el;
+    }));
+    alerts.hidden = list.length === 0;
+  }
+  if (alerts) {
+    refreshAlerts();
+    setInterval(refreshAlerts, 3000);
+  }
+
   window.dashboard = { api, socket, grant, csrf, socketOptions: () => ({
     path: body.dataset.socketPath, auth: grant ? { token: grant } : {}, transports: ["websocket", "polling"],
   }) };

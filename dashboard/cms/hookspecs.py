@@ -35,5 +35,12 @@ def dashboard_page_context(package, page):
 
 
 @hookspec
+def dashboard_alerts(package):
+    """Return what the current principal should be warned about now, on every page: a list of
+    ``{"id", "level": "warning" | "danger", "message", "url" (optional)}``. Check permissions
+    here; return nothing for principals that may not see it."""
+
+
+@hookspec
 def dashboard_shutdown(package):
     """Release what ``dashboard_setup`` acquired (threads, processes, connections)."""

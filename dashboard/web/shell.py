@@ -3,6 +3,8 @@ the OpenAPI document. Package pages live in dashboard/cms/routes.py."""
 
 from __future__ import annotations
 
+from typing import Literal
+
 from flask import Blueprint, abort, current_app, redirect, render_template, request, url_for
 from flask_login import current_user, login_user, logout_user
 from sqlalchemy import text
@@ -136,6 +138,14 @@ class Pose(BaseModel):
     yaw: float
 
 
+class Alert(BaseModel):
+    id: str
+    package: str
+    level: Literal["warning", "danger"]
+    message: str
+    url: str | None = None
+
+
 class RobotInfo(BaseModel):
     name: str
     address: str
@@ -176,6 +186,19 @@ def create_meta_api() -> ApiBlueprint:
              summary="The robots this dashboard knows, with their link status")
     def robots():
         return state().robots.statuses()
+
+    @api.get("/api/alerts", permission="core.view", response=list[Alert],
+             summary="What the caller should be warned about on every page (packages' dashboard_alerts)")
+    def alerts():
+        st = state()
+        out = []
+        for pkg in st.registry.active():
+            try:
+                items = st.registry.call(pkg, "dashboard_alerts") or []
+                out.extend(Alert(package=pkg.id, **item) for item in items)
+            except Exception:  # one package's broken alerts must not hide the others'
+                current_app.logger.exception("alerts of package %s failed", pkg.id)
+        return out
 
     @api.get("/api/openapi.json", public=True, summary="This OpenAPI 3.1 document")
     def openapi():

@@ -1,28 +1,22 @@
-"""Diagnostics hooks: a sampler that analyses a subsample of every camera's frames off the hot
-path, and the REST view of the verdicts."""
+"""Diagnostics hooks: the monitor, the REST API (illumination, health, checks, history, events,
+ROS graph and topic echo, support bundle), the diagnostics page and the alerts on every page."""
 
 from __future__ import annotations
 
-import threading
+import logging
 import time
-
 from typing import Any
 
-import psutil
+from flask import Response, current_app, url_for
 from pydantic import BaseModel, Field
 
-from dashboard.api import ApiBlueprint, hookimpl
+from dashboard.api import ApiBlueprint, ApiError, Migration, audit, current_principal, hookimpl, not_found, \
+    support_snapshot
 
-from . import illumination
-
-
-class Settings(BaseModel):
-    sample_hz: float = Field(2.0, gt=0, le=10, title="Illumination samples per second per camera")
-    dark_mean: float = Field(50, ge=0, le=255, title="Too dark below this mean luminance (0-255)")
-    bright_mean: float = Field(200, ge=0, le=255, title="Too bright above this mean luminance")
-    max_under: float = Field(0.5, ge=0, le=1, title="Largest under-exposed fraction that is ok")
-    max_over: float = Field(0.25, ge=0, le=1, title="Largest over-exposed fraction that is ok")
-    unstable_std: float = Field(12, gt=0, le=100, title="Unstable above this std of the mean luminance")
+from . import bundle
+from .health import dashboard_health
+from .monitor import Monitor, create_events_table
+from .settings import Settings
 
 
 class IlluminationReport(BaseModel):
@@ -58,135 +52,136 @@ class Check(BaseModel):
     status: str  # ok | warn | fail | unknown
     value: Any = None
     message: str = ""
+    t: float | None = None
 
 
-def dashboard_health(socketio) -> dict:
-    from robot_agent.health import host_health
+class Point(BaseModel):
+    t: float
+    values: dict[str, float | None]
 
-    proc = psutil.Process()
-    with proc.oneshot():
-        rss = proc.memory_info().rss
+
+class HistoryQuery(BaseModel):
+    since: float = Field(0, description="Only points newer than this (unix time)")
+
+
+class Event(BaseModel):
+    t: float
+    check_id: str
+    name: str
+    status: str
+    previous: str | None
+    value: Any = None
+    message: str = ""
+
+
+class EventsQuery(BaseModel):
+    limit: int = Field(100, ge=1, le=1000)
+
+
+class RobotQuery(BaseModel):
+    robot: str
+
+
+class EchoQuery(BaseModel):
+    robot: str
+    topic: str = Field(min_length=2, max_length=256, pattern=r"^/")
+    seconds: float = Field(1.0, ge=0.1, le=10)
+    max_samples: int = Field(10, ge=0, le=100)
+
+
+_monitors: dict[str, Monitor] = {}
+_logs = bundle.RecentLogs()
+
+
+def _link(package, name: str):
+    link = package.robots.get(name) if package.robots else None
+    if link is None:
+        raise not_found(f"robot {name!r}")
+    if not link.online:
+        raise ApiError(503, "robot_offline", f"robot {name!r} is offline")
+    return link
+
+
+def graph_of(link) -> dict:
+    """Nodes and topics: the ROS graph from a ROS backend; a sim agent's own streams otherwise."""
+    if "ros_graph" in link.description.get("capabilities", []):
+        return {"source": "ros", **link.call("ros.graph", timeout=5.0)}
+    streams = link.description.get("streams", {})
+    topics = [{"name": name, "types": [kind], "publishers": 1, "subscribers": int(name in link.latest),
+               "age_s": None if link.age(name) is None else round(link.age(name), 3)} for name, kind in sorted(streams.items())]
+    return {"source": "agent", "nodes": [f"/{link.name}/robot_agent"], "topics": topics}
+
+
+def create_api(package, monitor: Monitor) -> ApiBlueprint:
+    api = ApiBlueprint("diagnostics", __name__)
+    view = package.permission("view")
+
+    @api.before_request
+    def _running():
+        monitor.ensure_started()
+
+    @api.get("/illumination", permission=view, response=list[IlluminationReport],
+             summary="Room illumination per camera: verdict (ok, too_dark, too_bright, unstable) and metrics")
+    def illumination_report():
+        return monitor.illumination_report()
+
+    @api.get("/health", permission=view, response=Health,
+             summary="Health of the dashboard's machine and process, and of every robot's host")
+    def health():
+        from .health import robot_health
+
+        return {"dashboard": dashboard_health(current_app.extensions["socketio"]), "robots": robot_health(package.robots)}
+
+    @api.get("/checks", permission=view, response=list[Check],
+             summary="Every diagnostic check with its status (ok, warn, fail, unknown) and value")
+    def all_checks():
+        return monitor.evaluate()
+
+    @api.get("/history", permission=view, query=HistoryQuery, response=list[Point],
+             summary="One point per second (latency, frame age, luminance, CPU, temperature), last 10 minutes")
+    def history(query: HistoryQuery):
+        return monitor.history_since(query.since)
+
+    @api.get("/events", permission=view, query=EventsQuery, response=list[Event],
+             summary="The event log: every change of a check's status, newest first")
+    def events(query: EventsQuery):
+        return monitor.events(query.limit)
+
+    @api.get("/ros/graph", permission=view, query=RobotQuery, response=dict[str, Any],
+             summary="Nodes and topics (types, publisher and subscriber counts) of a robot")
+    def ros_graph(query: RobotQuery):
+        return graph_of(_link(package, query.robot))
+
+    @api.get("/ros/echo", permission=view, query=EchoQuery, response=dict[str, Any],
+             summary="Listen to a topic for a while: throttled samples, measured rate (Hz) and bandwidth")
+    def ros_echo(query: EchoQuery):
+        link = _link(package, query.robot)
+        if "ros_echo" not in link.description.get("capabilities", []):
+            raise ApiError(409, "not_supported", f"robot {query.robot!r} has no ROS backend")
         try:
-            sockets = len(proc.net_connections())
-        except (psutil.AccessDenied, AttributeError):
-            sockets = None
-    clients = len(getattr(socketio.server.eio, "sockets", {}))
-    return {"host": host_health(), "process": {"pid": proc.pid, "rss": rss, "open_sockets": sockets,
-                                               "threads": proc.num_threads(), "socketio_clients": clients}}
+            return link.call("ros.echo", {"topic": query.topic, "seconds": query.seconds,
+                                          "max_samples": query.max_samples}, timeout=query.seconds + 5)
+        except Exception as exc:
+            raise ApiError(400, "echo_failed", str(exc)) from exc
 
+    @api.get("/bundle", permission=package.permission("bundle"),
+             summary="A support bundle (zip): versions, packages, recent logs, settings without secrets, checks")
+    def support_bundle():
+        snap = support_snapshot()
+        from .health import robot_health
 
-def robot_health(robots) -> list[dict]:
-    out = []
-    for link in robots.links if robots else []:
-        entry = {"name": link.name, "status": "online" if link.online else "offline",
-                 "latency_ms": link.latency_ms(), "host": None, "battery": None, "error": None}
-        if link.online:
-            try:
-                reply = link.call("health", timeout=2.0)
-                entry["host"], entry["battery"] = reply.get("host"), reply.get("battery")
-            except Exception as exc:
-                entry["error"] = str(exc)
-        out.append(entry)
-    return out
+        data = bundle.build(
+            settings={"config": snap["config"], "settings_file": snap["settings_file"]},
+            packages=snap["packages"], logs=list(_logs.lines), checks=monitor.evaluate(),
+            health={"dashboard": dashboard_health(current_app.extensions["socketio"]),
+                    "robots": robot_health(package.robots)},
+            events=monitor.events(200), secrets=snap["secrets"])
+        audit("diagnostics.bundle", "support bundle")
+        name = time.strftime("robot-dashboard-support-%Y%m%d-%H%M%S.zip")
+        return Response(data, mimetype="application/zip",
+                        headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
-
-def _grade(value, warn, fail, higher_is_worse=True) -> str:
-    if value is None:
-        return "unknown"
-    worse = (lambda a, b: a >= b) if higher_is_worse else (lambda a, b: a <= b)
-    return "fail" if worse(value, fail) else "warn" if worse(value, warn) else "ok"
-
-
-def checks(sampler, socketio) -> list[dict]:
-    """Every check with its status and value (thresholds: diagnostics settings and defaults)."""
-    out = []
-    dash = dashboard_health(socketio)["host"]
-    out.append({"id": "dashboard.cpu", "name": "Dashboard CPU", "value": dash["cpu"]["percent"],
-                "status": _grade(dash["cpu"]["percent"], 85, 97), "message": "percent of all cores"})
-    out.append({"id": "dashboard.disk", "name": "Dashboard disk", "value": dash["disk"]["percent"],
-                "status": _grade(dash["disk"]["percent"], 90, 97), "message": "percent used of /"})
-    for r in robot_health(sampler.pkg.robots):
-        rid = r["name"]
-        out.append({"id": f"{rid}.link", "name": f"{rid} link", "value": r["status"],
-                    "status": "ok" if r["status"] == "online" else "fail"})
-        out.append({"id": f"{rid}.latency", "name": f"{rid} link latency", "value": r["latency_ms"],
-                    "status": _grade(r["latency_ms"], 50, 200), "message": "ms, median round trip"})
-        battery = (r["battery"] or {}).get("percentage")
-        out.append({"id": f"{rid}.battery", "name": f"{rid} battery", "value": battery,
-                    "status": _grade(battery, 20, 10, higher_is_worse=False), "message": "percent"})
-        temps = list(((r["host"] or {}).get("temperatures") or {}).values())
-        hottest = max(temps) if temps else None
-        out.append({"id": f"{rid}.temperature", "name": f"{rid} temperature", "value": hottest,
-                    "status": _grade(hottest, 70, 80), "message": "degrees C, hottest sensor"})
-    for report in sampler.report():
-        verdict = report["verdict"]
-        out.append({"id": f"{report['camera']}.illumination", "name": f"{report['camera']} illumination",
-                    "value": verdict, "status": {"ok": "ok", "unknown": "unknown"}.get(verdict, "fail"),
-                    "message": report.get("reason", "")})
-    return out
-
-
-class Sampler:
-    def __init__(self, package):
-        self.pkg = package
-        self.monitors: dict[str, illumination.IlluminationMonitor] = {}
-        self._seen: dict[str, int] = {}
-        self._stop = threading.Event()
-
-    def thresholds(self) -> illumination.Thresholds:
-        s = self.pkg.settings
-        return illumination.Thresholds(dark_mean=s.dark_mean, bright_mean=s.bright_mean, max_under=s.max_under,
-                                       max_over=s.max_over, unstable_std=s.unstable_std)
-
-    def _run(self, app) -> None:
-        with app.app_context():
-            while not self._stop.wait(1.0 / self.pkg.settings.sample_hz):
-                try:
-                    self.sample_once()
-                except Exception:  # a sampling problem must not end the sampler
-                    self.pkg.log.exception("illumination sampling failed")
-
-    def sample_once(self) -> None:
-        robots = self.pkg.robots
-        if robots is None:
-            return
-        for link in robots.links:
-            for cam in link.description.get("cameras", []):
-                stream = cam.get("stream")
-                if not isinstance(stream, str):
-                    continue
-                link.subscribe(stream)  # idempotent
-                frame = link.latest.get(stream)
-                key = f"{link.name}/{cam.get('id', 'camera')}"
-                if frame is None or self._seen.get(key) == frame.seq:
-                    continue
-                self._seen[key] = frame.seq
-                monitor = self.monitors.setdefault(key, illumination.IlluminationMonitor())
-                monitor.thresholds = self.thresholds()
-                try:
-                    monitor.add(illumination.analyse_jpeg(frame.payload, frame.stamp, monitor.thresholds))
-                except ValueError:
-                    self.pkg.log.warning("camera %s sent a frame that does not decode", key)
-
-    def report(self) -> list[dict]:
-        out = []
-        for key, monitor in sorted(self.monitors.items()):
-            v = monitor.verdict()
-            stamp = v.pop("stamp", None)
-            out.append({"camera": key, **v, "age_s": None if stamp is None else round(time.time() - stamp, 3)})
-        return out
-
-    def start(self):
-        from flask import current_app
-
-        threading.Thread(target=self._run, args=(current_app._get_current_object(),),
-                         name="illumination-sampler", daemon=True).start()
-
-    def stop(self):
-        self._stop.set()
-
-
-_samplers: dict[str, Sampler] = {}
+    return api
 
 
 @hookimpl
@@ -195,38 +190,47 @@ def dashboard_settings_model(package):
 
 
 @hookimpl
+def dashboard_migrations(package):
+    return [Migration(1, "event log", create_events_table)]
+
+
+@hookimpl
 def dashboard_setup(package):
-    sampler = Sampler(package)
-    _samplers[package.id] = sampler
-    api = ApiBlueprint("diagnostics", __name__)
-
-    @api.get("/illumination", permission=package.permission("view"), response=list[IlluminationReport],
-             summary="Room illumination per camera: verdict (ok, too_dark, too_bright, unstable) and metrics")
-    def illumination_report():
-        return sampler.report()
-
-    @api.get("/health", permission=package.permission("view"), response=Health,
-             summary="Health of the dashboard's machine and process, and of every robot's host")
-    def health():
-        from flask import current_app
-
-        socketio = current_app.extensions["socketio"]
-        return {"dashboard": dashboard_health(socketio), "robots": robot_health(package.robots)}
-
-    @api.get("/checks", permission=package.permission("view"), response=list[Check],
-             summary="Every diagnostic check with its status (ok, warn, fail, unknown) and value")
-    def all_checks():
-        from flask import current_app
-
-        return checks(sampler, current_app.extensions["socketio"])
-
-    package.add_blueprint(api)
+    monitor = Monitor(package, current_app.extensions["socketio"])
+    _monitors[package.id] = monitor
+    package.add_blueprint(create_api(package, monitor))
+    if _logs not in logging.getLogger().handlers:
+        logging.getLogger().addHandler(_logs)
     if package.robots is not None and package.robots.links:
-        sampler.start()  # only a dashboard linked to robots has frames to sample
+        monitor.ensure_started()  # a robot's dashboard watches from the start
+
+
+@hookimpl
+def dashboard_page_context(package, page):
+    monitor = _monitors[package.id]
+    monitor.ensure_started()
+    robots = package.robots.links if package.robots else []
+    return {"robot_names": [link.name for link in robots], "cameras": [key for key, _, _ in monitor.cameras()],
+            "can_bundle": current_principal.can(package.permission("bundle"))}
+
+
+@hookimpl
+def dashboard_alerts(package):
+    if not current_principal.can(package.permission("view")):
+        return []
+    monitor = _monitors.get(package.id)
+    if monitor is None:
+        return []
+    monitor.ensure_started()
+    url = url_for("cms.page", pkg=package.id, page="overview")
+    return [{"id": c["id"], "level": "danger" if c["status"] == "fail" else "warning",
+             "message": f"{c['name']}: {c['value']}" + (f" ({c['message']})" if c["message"] else ""),
+             "url": url}
+            for c in monitor.current if c["status"] in ("warn", "fail")]
 
 
 @hookimpl
 def dashboard_shutdown(package):
-    sampler = _samplers.pop(package.id, None)
-    if sampler:
-        sampler.stop()
+    monitor = _monitors.pop(package.id, None)
+    if monitor:
+        monitor.stop()

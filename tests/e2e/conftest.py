@@ -44,3 +44,13 @@ def new_page(browser):
     yield _new
     for ctx in contexts:
         ctx.close()
+
+
+@pytest.fixture
+def stack(tmp_path):
+    """The simulated robot stack as `make run` starts it (see robot_stack.py)."""
+    from robot_stack import Stack
+
+    s = Stack(tmp_path / "data")
+    yield s
+    s.stop()

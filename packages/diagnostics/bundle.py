@@ -1,0 +1,88 @@
+"""The support bundle: one zip an admin downloads and attaches to a bug report. Versions,
+packages and their state, recent logs, settings and the current checks; secrets redacted."""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import platform
+import re
+import sys
+import time
+import zipfile
+from collections import deque
+from importlib import metadata
+
+SECRET_KEY = re.compile(r"(secret|token|password|passwd|key|credential|cookie|auth)", re.I)
+SECRET_VALUE = re.compile(r"\b(rd[te]_[A-Za-z0-9._~+/=-]{8,})")  # the dashboard's own token formats
+REDACTED = "<redacted>"
+LOG_LINES = 2000
+
+
+class RecentLogs(logging.Handler):
+    """Keeps the last log lines of this process for the bundle."""
+
+    def __init__(self, capacity: int = LOG_LINES):
+        super().__init__(logging.INFO)
+        self.lines: deque[str] = deque(maxlen=capacity)
+        self.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self.lines.append(self.format(record))
+        except Exception:
+            pass
+
+
+def redact(value, secrets: set[str]):
+    """Settings-like data with every secret-looking key and every known secret value hidden."""
+    if isinstance(value, dict):
+        return {k: (REDACTED if SECRET_KEY.search(str(k)) and v not in (None, "", [], {}) else redact(v, secrets))
+                for k, v in value.items()}
+    if isinstance(value, list):
+        return [redact(v, secrets) for v in value]
+    if isinstance(value, str):
+        return redact_text(value, secrets)
+    return value
+
+
+def redact_text(text: str, secrets: set[str]) -> str:
+    for secret in sorted(secrets, key=len, reverse=True):
+        if len(secret) >= 6:
+            text = text.replace(secret, REDACTED)
+    return SECRET_VALUE.sub(REDACTED, text)
+
+
+def versions(packages: list[dict]) -> dict:
+    def dist(name):
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return None
+
+    return {"python": sys.version, "platform": platform.platform(),
+            "dashboard": dist("robot-dashboard"),
+            "libraries": {n: dist(n) for n in ("flask", "flask-socketio", "pydantic", "sqlalchemy", "docker",
+                                               "opencv-python-headless", "psutil")},
+            "packages": packages}
+
+
+def build(*, settings: dict, packages: list[dict], logs: list[str], checks: list[dict], health: dict,
+          events: list[dict], secrets: set[str]) -> bytes:
+    buf = io.BytesIO()
+    docs = {
+        "versions.json": versions(packages),
+        "settings.json": redact(settings, secrets),
+        "checks.json": checks,
+        "health.json": redact(health, secrets),
+        "events.json": events,
+    }
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, doc in docs.items():
+            zf.writestr(name, redact_text(json.dumps(doc, indent=2, default=str), secrets))
+        zf.writestr("logs.txt", redact_text("\n".join(logs) + "\n", secrets))
+        zf.writestr("README.txt", f"robot-dashboard support bundle, made {time.strftime('%Y-%m-%d %H:%M:%S %Z')}.\n"
+                                  "Secrets (keys named like secret/token/password/key, and token values) "
+                                  f"are replaced by {REDACTED}.\n")
+    return buf.getvalue()

@@ -1,0 +1,55 @@
+"""The checks: every threshold rule with its status (ok, warn, fail, unknown) and value. The
+monitor evaluates them periodically; alerts and the autolab's gates read the result."""
+
+from __future__ import annotations
+
+import time
+
+
+def grade(value, warn, fail, higher_is_worse=True) -> str:
+    if value is None:
+        return "unknown"
+    worse = (lambda a, b: a >= b) if higher_is_worse else (lambda a, b: a <= b)
+    return "fail" if worse(value, fail) else "warn" if worse(value, warn) else "ok"
+
+
+def evaluate(settings, dashboard: dict, robots: list[dict], cameras: list[dict], illumination: list[dict]) -> list[dict]:
+    s = settings
+    host = dashboard["host"]
+    out = [
+        {"id": "dashboard.cpu", "name": "Dashboard CPU", "value": host["cpu"]["percent"],
+         "status": grade(host["cpu"]["percent"], 85, 97), "message": "percent of all cores"},
+        {"id": "dashboard.disk", "name": "Dashboard disk", "value": host["disk"]["percent"],
+         "status": grade(host["disk"]["percent"], 90, 97), "message": "percent used of /"},
+    ]
+    for r in robots:
+        rid = r["name"]
+        out.append({"id": f"{rid}.link", "name": f"{rid} link", "value": r["status"],
+                    "status": "ok" if r["status"] == "online" else "fail",
+                    "message": "" if r["status"] == "online" else "the robot agent does not answer"})
+        out.append({"id": f"{rid}.latency", "name": f"{rid} link latency", "value": r["latency_ms"],
+                    "status": grade(r["latency_ms"], s.latency_warn_ms, s.latency_fail_ms),
+                    "message": "ms, median round trip"})
+        battery = (r["battery"] or {}).get("percentage")
+        out.append({"id": f"{rid}.battery", "name": f"{rid} battery", "value": battery,
+                    "status": grade(battery, s.battery_warn_pct, s.battery_fail_pct, higher_is_worse=False),
+                    "message": "percent"})
+        temps = list(((r["host"] or {}).get("temperatures") or {}).values())
+        hottest = max(temps) if temps else None
+        out.append({"id": f"{rid}.temperature", "name": f"{rid} temperature", "value": hottest,
+                    "status": grade(hottest, s.temperature_warn_c, s.temperature_fail_c),
+                    "message": "degrees C, hottest sensor"})
+    for cam in cameras:  # a stream that stopped (sim streams; ROS topics behind them)
+        age = cam["age_s"]
+        out.append({"id": f"{cam['id']}.frames", "name": f"{cam['id']} frames", "value": age,
+                    "status": grade(age, s.frame_age_warn_s, s.frame_age_fail_s) if cam["online"] else "unknown",
+                    "message": "seconds since the newest frame"})
+    for report in illumination:
+        verdict = report["verdict"]
+        out.append({"id": f"{report['camera']}.illumination", "name": f"{report['camera']} illumination",
+                    "value": verdict, "status": {"ok": "ok", "unknown": "unknown"}.get(verdict, "fail"),
+                    "message": report.get("reason", "")})
+    stamp = time.time()
+    for check in out:
+        check["t"] = stamp
+    return out

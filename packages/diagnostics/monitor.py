@@ -1,0 +1,182 @@
+"""The diagnostics monitor: one background thread that samples camera frames for illumination
+(a subsample, off the hot path), records a history point every second, evaluates the checks
+and writes every status change to the event log."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import deque
+
+import psutil
+from sqlalchemy import text
+
+from . import checks, illumination
+from .health import dashboard_health, robot_health
+
+HISTORY_POINTS = 600  # ten minutes at one point per second
+TICK_S = 0.05
+
+
+def create_events_table(conn) -> None:
+    conn.execute(text(
+        "CREATE TABLE diagnostics_events (id INTEGER PRIMARY KEY AUTOINCREMENT, t REAL NOT NULL, "
+        "check_id TEXT NOT NULL, name TEXT NOT NULL, status TEXT NOT NULL, previous TEXT, "
+        "value TEXT, message TEXT NOT NULL DEFAULT '')"))
+    conn.execute(text("CREATE INDEX diagnostics_events_t ON diagnostics_events (t)"))
+
+
+class Monitor:
+    def __init__(self, package, socketio):
+        self.pkg = package
+        self.socketio = socketio
+        self.illumination: dict[str, illumination.IlluminationMonitor] = {}
+        self.history: deque[dict] = deque(maxlen=HISTORY_POINTS)
+        self.current: list[dict] = []
+        self.robots: list[dict] = []
+        self._seen: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def settings(self):
+        return self.pkg.settings
+
+    # -- cameras ---------------------------------------------------------------------------
+    def cameras(self) -> list[tuple[str, object, dict]]:
+        robots = self.pkg.robots
+        out = []
+        for link in robots.links if robots else []:
+            for cam in link.description.get("cameras", []) if link.online else []:
+                if isinstance(cam.get("stream"), str):
+                    out.append((f"{link.name}/{cam.get('id', 'camera')}", link, cam))
+        return out
+
+    def sample_illumination(self) -> None:
+        for key, link, cam in self.cameras():
+            link.subscribe(cam["stream"])  # idempotent
+            frame = link.latest.get(cam["stream"])
+            if frame is None or self._seen.get(key) == frame.seq:
+                continue
+            self._seen[key] = frame.seq
+            monitor = self.illumination.setdefault(key, illumination.IlluminationMonitor())
+            monitor.thresholds = self.settings.thresholds_for(key)
+            try:
+                monitor.add(illumination.analyse_jpeg(frame.payload, frame.stamp, monitor.thresholds))
+            except ValueError:
+                self.pkg.log.warning("camera %s sent a frame that does not decode", key)
+
+    def illumination_report(self) -> list[dict]:
+        out = []
+        for key, monitor in sorted(self.illumination.items()):
+            v = monitor.verdict()
+            stamp = v.pop("stamp", None)
+            out.append({"camera": key, **v, "age_s": None if stamp is None else round(time.time() - stamp, 3)})
+        return out
+
+    def camera_states(self) -> list[dict]:
+        out = []
+        for key, link, cam in self.cameras():
+            age = link.age(cam["stream"])
+            out.append({"id": key, "online": link.online, "age_s": None if age is None else round(age, 3)})
+        return out
+
+    # -- history ----------------------------------------------------------------------------
+    def record_point(self) -> dict:
+        values: dict[str, float | None] = {"dashboard.cpu": psutil.cpu_percent(None)}
+        robots = self.pkg.robots
+        for link in robots.links if robots else []:
+            rtts = list(link.rtts)
+            values[f"{link.name}.latency_ms"] = round(rtts[-1] * 1000, 3) if rtts and link.online else None
+            values[f"{link.name}.clock_offset_ms"] = round(link.clock_offset() * 1000, 3)
+        for key, link, cam in self.cameras():
+            frame = link.latest.get(cam["stream"])
+            if frame is not None:  # capture (agent clock, corrected by the ping offset) to now
+                values[f"{key}.frame_age_ms"] = round((time.time() - (frame.stamp - link.clock_offset())) * 1000, 1)
+        for key, monitor in self.illumination.items():
+            if monitor.samples:
+                values[f"{key}.luminance"] = monitor.samples[-1].mean
+        for r in self.robots:
+            host = r.get("host") or {}
+            if host.get("cpu"):
+                values[f"{r['name']}.cpu"] = host["cpu"].get("percent")
+            temps = list((host.get("temperatures") or {}).values())
+            if temps:
+                values[f"{r['name']}.temperature"] = max(temps)
+        point = {"t": round(time.time(), 3), "values": values}
+        self.history.append(point)
+        return point
+
+    def history_since(self, since: float) -> list[dict]:
+        return [p for p in list(self.history) if p["t"] > since]
+
+    # -- checks and the event log ----------------------------------------------------------
+    def evaluate(self) -> list[dict]:
+        self.robots = robot_health(self.pkg.robots)
+        result = checks.evaluate(self.settings, dashboard_health(self.socketio), self.robots,
+                                 self.camera_states(), self.illumination_report())
+        # An event when a check's status changes, or its verdict (unstable -> too_dark).
+        state = lambda c: (c["status"], c["value"] if isinstance(c["value"], str) else None)  # noqa: E731
+        previous = {c["id"]: c for c in self.current}
+        changes = [c for c in result if (c["id"] in previous and state(previous[c["id"]]) != state(c))
+                   or (c["id"] not in previous and c["status"] not in ("ok", "unknown"))]
+        if changes:
+            with self.pkg.db.transaction() as conn:
+                for c in changes:
+                    conn.execute(text(
+                        "INSERT INTO diagnostics_events (t, check_id, name, status, previous, value, message) "
+                        "VALUES (:t, :id, :name, :status, :previous, :value, :message)"),
+                        {"t": c["t"], "id": c["id"], "name": c["name"], "status": c["status"],
+                         "previous": previous[c["id"]]["status"] if c["id"] in previous else None,
+                         "value": json.dumps(c["value"]), "message": c["message"]})
+        with self._lock:
+            self.current = result
+        return result
+
+    def events(self, limit: int) -> list[dict]:
+        with self.pkg.db.transaction() as conn:
+            rows = conn.execute(text("SELECT t, check_id, name, status, previous, value, message FROM diagnostics_events "
+                                     "ORDER BY id DESC LIMIT :n"), {"n": limit}).mappings().all()
+        return [{**dict(r), "value": json.loads(r["value"]) if r["value"] else None} for r in rows]
+
+    # -- the thread -----------------------------------------------------------------------
+    def _run(self, app_ref) -> None:
+        next_sample = next_point = next_check = 0.0
+        while not self._stop.wait(TICK_S):
+            app = app_ref()
+            if app is None:  # the app is gone (tests make many): so is the monitor
+                return
+            now = time.monotonic()
+            try:
+                with app.app_context():
+                    if now >= next_sample:
+                        next_sample = now + 1.0 / self.settings.sample_hz
+                        self.sample_illumination()
+                    if now >= next_point:
+                        next_point = now + 1.0
+                        self.record_point()
+                    if now >= next_check:
+                        next_check = now + self.settings.check_interval_s
+                        self.evaluate()
+            except Exception:  # a diagnostics problem must not end the monitor
+                self.pkg.log.exception("diagnostics monitor")
+            del app
+
+    def ensure_started(self) -> None:
+        """Start the thread on first use (a page, an API call, an alerts poll), not at import."""
+        if self._thread is not None:
+            return
+        import weakref
+
+        from flask import current_app
+
+        with self._lock:
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, args=(weakref.ref(current_app._get_current_object()),),
+                                                name="diagnostics-monitor", daemon=True)
+                self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()

@@ -1,0 +1,73 @@
+"""The diagnostics page in real Chromium against the simulated robot: live plots, the
+illumination verdict following the sim's room light, and an alert banner on another page."""
+
+import pytest
+from playwright.sync_api import expect
+from robot_stack import ROBOT
+from ui import ui_login
+
+pytestmark = pytest.mark.e2e
+CAMERA = f"{ROBOT}/front"
+
+
+def plot_state(page, plot: str) -> tuple[int, float, str]:
+    el = page.locator(f"#plot-{plot}")
+    return int(el.get_attribute("data-points") or 0), float(el.get_attribute("data-last") or 0), el.get_attribute("data-series") or ""
+
+
+def test_live_plots_illumination_verdict_and_alert_banner(stack, new_page):
+    w = new_page()
+    page = w.page
+    ui_login(page, stack, "ada")
+    page.goto(f"{stack.url}/diagnostics/overview")
+    page.wait_for_function("Number(document.querySelector('#plot-latency').dataset.points || 0) >= 3", timeout=15_000)
+    points, last, series = plot_state(page, "latency")
+    assert f"{ROBOT}.latency_ms" in series and f"{CAMERA}.frame_age_ms" in series
+    page.wait_for_timeout(2500)
+    later_points, later_last, series = plot_state(page, "latency")
+    assert later_last > last and later_points > points  # the plot keeps moving
+    assert "browser.rtt_ms" in series
+    assert "p50" in page.locator("#latency-stats").inner_text()
+    page.wait_for_selector("canvas", state="attached")  # uPlot drew
+    card = page.locator(f'.illumination[data-camera="{CAMERA}"]')
+    expect(card).to_have_attribute("data-verdict", "ok", timeout=15_000)
+    expect(page.locator(f'#checks tr[data-check="{ROBOT}.link"]')).to_have_attribute("data-status", "ok")
+
+    stack.robot.call("sim.set_illumination", {"value": 0.05})  # lights out in the room
+    expect(card).to_have_attribute("data-verdict", "too_dark", timeout=30_000)  # after "unstable"
+    expect(card.locator(".verdict")).to_have_text("too dark")
+
+    other = new_page().page  # another page of the dashboard shows the alert
+    ui_login(other, stack, "ada")
+    other.goto(f"{stack.url}/camera/live")
+    banner = other.locator(f'#alerts .alert[data-alert="{CAMERA}.illumination"]')
+    expect(banner).to_be_visible(timeout=30_000)
+    expect(banner).to_contain_text("too_dark")
+    expect(banner.locator("a")).to_have_attribute("href", "/diagnostics/overview")
+    page.reload()
+    expect(page.locator("#events li", has_text=f"{CAMERA} illumination").first).to_be_visible(timeout=10_000)
+
+    stack.robot.call("sim.set_illumination", {"value": 1.0})
+    expect(banner).to_have_count(0, timeout=30_000)  # the banner goes when the room is fit again
+    assert w.errors == []
+
+
+def test_no_banner_for_a_role_without_diagnostics(stack, new_page):
+    import requests
+    from helpers import PASSWORD, cli
+
+    admin = {"Authorization": f"Bearer {stack.admin_token}"}
+    assert requests.post(f"{stack.url}/api/core/roles", json={"name": "guest"}, headers=admin, timeout=5).status_code == 201
+    assert requests.put(f"{stack.url}/api/core/roles/guest/permissions", json={"permissions": ["core.view", "camera.view"]},
+                        headers=admin, timeout=5).ok
+    assert cli("users", "add", "gus", "--role", "guest", data_dir=stack.data_dir, input=PASSWORD + "\n").returncode == 0
+    stack.robot.call("sim.set_illumination", {"value": 0.05})
+    seer, guest = new_page().page, new_page().page
+    ui_login(seer, stack, "val")  # viewers see diagnostics (and so its alerts) by default
+    ui_login(guest, stack, "gus")
+    for page in (seer, guest):
+        page.goto(f"{stack.url}/camera/live")
+    expect(seer.locator(f'#alerts .alert[data-alert="{CAMERA}.illumination"]')).to_be_visible(timeout=20_000)
+    guest.wait_for_timeout(3500)  # a full alerts poll later
+    assert guest.locator("#alerts .alert").count() == 0
+    stack.robot.call("sim.set_illumination", {"value": 1.0})
