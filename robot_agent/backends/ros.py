@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import statistics
 import threading
 import time
 from dataclasses import dataclass
@@ -177,7 +178,7 @@ class RosBackend(Backend):
             stamps.append(now)
             sizes.append(len(raw))
             if len(samples) < max_samples and (not samples or now - samples[-1][0] >= interval):
-                samples.append((now, raw))
+                samples.append((now, raw, time.time()))
 
         sub = self.node.create_subscription(cls, topic, on_message, qos_profile_sensor_data, raw=True)
         try:
@@ -188,6 +189,18 @@ class RosBackend(Backend):
 
         rate = (len(stamps) - 1) / (stamps[-1] - stamps[0]) if len(stamps) > 1 else 0.0
         span = (stamps[-1] - stamps[0]) if len(stamps) > 1 else seconds
+        maps = [to_map(deserialize_message(raw, cls)) for _, raw, _ in samples]
+        # messages with a header: latency from their stamp to receipt (same clock on one robot)
+        latencies = [(wall - _stamp_seconds(m)) * 1000 for m, (_, _, wall) in zip(maps, samples)
+                     if _stamp_seconds(m) is not None]
         return {"topic": topic, "type": type_name, "count": len(stamps), "rate_hz": rate,
                 "bandwidth_bps": sum(sizes) / span if span else 0.0,
-                "samples": [to_map(deserialize_message(raw, cls)) for _, raw in samples]}
+                "latency_ms": statistics.median(latencies) if latencies else None,
+                "samples": maps}
+
+
+def _stamp_seconds(message: dict) -> float | None:
+    stamp = (message.get("header") or {}).get("stamp") if isinstance(message, dict) else None
+    if not isinstance(stamp, dict) or not stamp.get("sec"):
+        return None
+    return stamp["sec"] + stamp.get("nanosec", 0) / 1e9

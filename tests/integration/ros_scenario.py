@@ -128,6 +128,44 @@ try:
                                       for t, x, z in received_cmds)
     client.emit("stop", {"robot": ROBOT}, namespace="/teleop", callback=True)
     client.disconnect(namespace="/teleop")
+
+    # diagnostics through the dashboard: a 20 Hz stamped topic, its rate and latency
+    import threading
+
+    from sensor_msgs.msg import Range
+
+    range_pub = node.create_publisher(Range, "/tester/range", 10)
+    publishing = threading.Event()
+    published = []
+
+    def publish_20hz():
+        next_at = time.monotonic()
+        while not publishing.is_set():
+            msg = Range()
+            now = time.time()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = int(now), int((now % 1) * 1e9)
+            msg.range = 0.5 + 0.01 * (len(published) % 10)
+            range_pub.publish(msg)
+            published.append(time.monotonic())
+            next_at += 0.05
+            time.sleep(max(0.0, next_at - time.monotonic()))
+
+    threading.Thread(target=publish_20hz, daemon=True).start()
+    wait(lambda: "/tester/range" in dict(node.get_topic_names_and_types()), timeout=5)
+    admin = users.create_user(st.db, "viewer1", "correct horse battery", "viewer")
+    view_token, _ = api_tokens.create(st.db, admin["id"], "viewer")
+    http = app.test_client()
+    headers = {"Authorization": f"Bearer {view_token}"}
+    graph = http.get(f"/api/diagnostics/ros/graph?robot={ROBOT}", headers=headers).json
+    out["diag_graph"] = {"source": graph.get("source"),
+                         "topics": {t["name"]: [t["types"], t["publishers"]] for t in graph.get("topics", [])}}
+    echo = http.get(f"/api/diagnostics/ros/echo?robot={ROBOT}&topic=/tester/range&seconds=3&max_samples=5",
+                    headers=headers).json
+    publishing.set()
+    span = published[-1] - published[0] if len(published) > 1 else 0
+    out["diag_echo"] = {"rate_hz": echo.get("rate_hz"), "latency_ms": echo.get("latency_ms"),
+                        "bandwidth_bps": echo.get("bandwidth_bps"), "fields": sorted(echo.get("samples", [{}])[0]),
+                        "published_hz": (len(published) - 1) / span if span else None, "error": echo.get("error")}
     st.robots.stop()
 
     link2 = RobotLink(f"unix:{sock}", (folder / "token").read_text().strip()).start()

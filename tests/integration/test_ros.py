@@ -62,3 +62,17 @@ def test_generic_topic_echo_converts_messages_to_maps(scenario):
 def test_dashboard_teleop_commands_reach_an_rclpy_subscriber(scenario):
     assert scenario["teleop_acquired"]
     assert scenario["teleop_reached_rclpy"], scenario["teleop_acks_held"]
+
+
+def test_dashboard_diagnostics_measure_a_topic_rate_within_10_percent(scenario):
+    graph = scenario["diag_graph"]
+    assert graph["source"] == "ros"
+    assert graph["topics"]["/tester/range"] == [["sensor_msgs/msg/Range"], 1]
+    echo = scenario["diag_echo"]
+    assert echo["error"] is None
+    published = echo["published_hz"]
+    assert abs(published - 20) < 1  # the test's own publisher really ran at 20 Hz
+    assert abs(echo["rate_hz"] - published) <= 0.1 * published, echo
+    assert echo["bandwidth_bps"] > 0
+    assert 0 <= echo["latency_ms"] < 100  # header stamp to receipt, same clock
+    assert {"header", "range"} <= set(echo["fields"])
