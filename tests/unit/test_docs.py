@@ -67,3 +67,12 @@ def test_robot_agent_doc_lists_every_option_and_link_kind():
     assert options and [o for o in options if o not in doc] == []
     link_doc = text("robot-link.md")
     assert [k for k in KINDS if f"`{k}`" not in link_doc] == []
+
+
+def test_package_docs_list_every_setting_and_route():
+    from packages.diagnostics.settings import Settings as DiagnosticsSettings
+    from packages.ide.hooks import Settings as IdeSettings
+
+    for doc, model in (("diagnostics.md", DiagnosticsSettings), ("ide.md", IdeSettings)):
+        body = text(doc)
+        assert [f for f in model.model_fields if f"`{f}`" not in body] == [], doc
