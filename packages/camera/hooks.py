@@ -15,7 +15,7 @@ from pydantic import BaseModel, Field
 from dashboard.api import (ApiBlueprint, ApiError, ApiModel, PackageNamespace, current_principal, hookimpl,
                            not_found, require, socket_principal, still_valid)
 
-from . import cameras
+from . import cameras, fanout
 
 BOUNDARY = "rdframe"
 RECHECK_S = 2.0  # open streams re-check their viewer's credentials this often
@@ -79,6 +79,38 @@ def _camera_or_404(package, robot: str, camera: str) -> cameras.Camera:
     return cam
 
 
+class _Handed(Response):
+    """The viewer's socket was served directly; the server must write nothing more on it."""
+
+    def __call__(self, environ, start_response):
+        raise ConnectionError("served by the MJPEG fan-out")  # Werkzeug drops the connection quietly
+
+
+def _serve_by_fanout(package, cam, sock, min_interval: float, principal, permission: str) -> Response:
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, MJPEG_SEND_BUFFER)
+        sock.sendall((f"HTTP/1.1 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary={BOUNDARY}\r\n"
+                      "Cache-Control: no-store\r\nX-Content-Type-Options: nosniff\r\nX-Accel-Buffering: no\r\n"
+                      "Connection: close\r\n\r\n").encode())
+    except OSError:
+        return _Handed()
+    writer = fanout.for_camera(cam.link, cam.stream, BOUNDARY, package.log)
+    viewer = fanout.Viewer(sock, min_interval)
+    writer.add(viewer)
+    try:
+        while not viewer.done.wait(RECHECK_S):
+            if not still_valid(principal, permission):
+                break  # logged out, revoked or expired: the stream ends
+    finally:
+        viewer.stop(writer)
+        sock.setblocking(True)
+        try:
+            sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+    return _Handed()
+
+
 def create_blueprint(package) -> ApiBlueprint:
     api = ApiBlueprint("camera", __name__)
     view = package.permission("view")
@@ -106,6 +138,8 @@ def create_blueprint(package) -> ApiBlueprint:
         min_interval = 1.0 / query.fps if query.fps else 0.0
         viewer = current_principal._get_current_object()
         sock = request.environ.get("werkzeug.socket")
+        if sock is not None and not query.width:  # the original bytes: one writer serves all viewers
+            return _serve_by_fanout(package, cam, sock, min_interval, viewer, view)
         if sock is not None:  # a small send buffer: a slow viewer waits for the newest frame, not a backlog
             try:
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, MJPEG_SEND_BUFFER)
