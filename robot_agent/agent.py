@@ -54,7 +54,8 @@ class Agent:
 
     async def call(self, msg: Call) -> Reply:
         methods = {"describe": lambda p: self.describe(), "state": lambda p: self.state(),
-                   "health": lambda p: self.health(), **self.backend.calls()}
+                   # psutil and /sys reads take milliseconds: off the loop that carries drive commands
+                   "health": lambda p: asyncio.to_thread(self.health), **self.backend.calls()}
         handler = methods.get(msg.method)
         if handler is None:
             return Reply(id=msg.id, error={"code": "unknown_method", "message": f"no method {msg.method!r}",

@@ -69,7 +69,7 @@ def role_exists(db: Database, name: str) -> bool:
 
 
 def permissions_of(db: Database, role: str) -> frozenset[str]:
-    with db.transaction() as conn:
+    with db.read() as conn:
         return frozenset(conn.execute(
             select(role_permissions.c.permission).where(role_permissions.c.role == role)
         ).scalars())

@@ -30,7 +30,7 @@ def load(db: Database, sid: str) -> dict | None:
         .join(users, users.c.id == sessions.c.user_id)
         .where(sessions.c.id == sid)
     )
-    with db.transaction() as conn:
+    with db.read() as conn:
         row = conn.execute(query).mappings().first()
     if row is None or row["revoked"] or row["expires_at"] < now():
         return None

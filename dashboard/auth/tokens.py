@@ -79,6 +79,9 @@ def revoke(db: Database, token_id: str) -> None:
         raise TokenError(f"no active token {token_id!r}")
 
 
+LAST_USED_RESOLUTION_S = 60.0
+
+
 def resolve(db: Database, token: str) -> dict | None:
     """The token's row joined with its owner, or None when malformed, unknown, revoked or expired."""
     if not token.startswith(PREFIX) or len(token) > 200:
@@ -92,11 +95,13 @@ def resolve(db: Database, token: str) -> dict | None:
         .join(users, users.c.id == api_tokens.c.user_id)
         .where(api_tokens.c.id == token_id)
     )
-    with db.transaction() as conn:
+    with db.read() as conn:
         row = conn.execute(query).mappings().first()
-        if row is None or not hmac.compare_digest(row["secret_hash"], _digest(secret)):
-            return None
-        if row["revoked_at"] is not None or (row["expires_at"] is not None and row["expires_at"] < now()):
-            return None
-        conn.execute(update(api_tokens).where(api_tokens.c.id == token_id).values(last_used_at=now()))
+    if row is None or not hmac.compare_digest(row["secret_hash"], _digest(secret)):
+        return None
+    if row["revoked_at"] is not None or (row["expires_at"] is not None and row["expires_at"] < now()):
+        return None
+    if row["last_used_at"] is None or now() - row["last_used_at"] > LAST_USED_RESOLUTION_S:
+        with db.transaction() as conn:  # a write at most once a minute, not on every request or event
+            conn.execute(update(api_tokens).where(api_tokens.c.id == token_id).values(last_used_at=now()))
     return dict(row)

@@ -50,6 +50,7 @@ class RobotLink:
         self._subs: dict[str, list[Callable[[Data], None]]] = {}
         self._event_listeners: list[Callable[[Event], None]] = []
         self._acks: dict[int, DriveAck] = {}
+        self._new_ack = threading.Condition()
         self._pending: dict[int, tuple[threading.Event, list]] = {}
         self._ids = itertools.count(1)
         self._sock: socket.socket | None = None
@@ -162,6 +163,17 @@ class RobotLink:
     def ack(self, seq: int) -> DriveAck | None:
         return self._acks.get(seq)
 
+    def wait_ack(self, seq: int, timeout: float) -> DriveAck | None:
+        """The agent's acknowledgement of drive command ``seq``, waiting up to ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        with self._new_ack:
+            while (ack := self._acks.get(seq)) is None:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._new_ack.wait(remaining)
+        return ack
+
     def status(self) -> dict[str, Any]:
         d = self.description
         telemetry = self.latest.get("telemetry")
@@ -273,10 +285,12 @@ class RobotLink:
                 self.rtts.append(rtt)
                 self.offsets.append(msg.agent_time - (msg.sent + rtt / 2))
         elif isinstance(msg, DriveAck):
-            self._acks[msg.seq] = msg
-            if len(self._acks) > 200:
-                for seq in sorted(self._acks)[:100]:
-                    self._acks.pop(seq, None)
+            with self._new_ack:
+                self._acks[msg.seq] = msg
+                if len(self._acks) > 200:
+                    for seq in sorted(self._acks)[:100]:
+                        self._acks.pop(seq, None)
+                self._new_ack.notify_all()
         elif isinstance(msg, Reply):
             waiting = self._pending.get(msg.id)
             if waiting:

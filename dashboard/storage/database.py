@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sqlite3
+import threading
 import time
 from contextlib import contextmanager
 from typing import Iterator
@@ -15,6 +17,8 @@ class Database:
         self.url = url
         self.is_sqlite = make_url(url).get_backend_name() == "sqlite"
         self.engine = create_engine(url, pool_pre_ping=not self.is_sqlite)
+        self._marker_conn: sqlite3.Connection | None = None
+        self._marker_lock = threading.Lock()
         if self.is_sqlite:
             event.listen(self.engine, "connect", _sqlite_pragmas)
             event.listen(self.engine, "begin", _sqlite_begin)
@@ -25,7 +29,33 @@ class Database:
         with self.engine.begin() as conn:
             yield conn
 
+    @contextmanager
+    def read(self) -> Iterator[Connection]:
+        """A read-only unit of work: a deferred transaction that takes no write lock (in WAL
+        mode readers run alongside the writer). For the hot paths: every event re-checks its
+        principal."""
+        with self.engine.connect() as conn:
+            conn.execution_options(rd_read_only=True)
+            with conn.begin():
+                yield conn
+
+    def change_marker(self) -> int | None:
+        """A number that changes whenever any connection, in any process, commits to the
+        database (SQLite's ``data_version``): lets hot paths reuse what they read until
+        something changed. None when unknown (not a SQLite file): do not cache then."""
+        database = make_url(self.url).database if self.is_sqlite else None
+        if not database or database == ":memory:":
+            return None
+        with self._marker_lock:
+            if self._marker_conn is None:
+                self._marker_conn = sqlite3.connect(database, check_same_thread=False)
+            return self._marker_conn.execute("PRAGMA data_version").fetchone()[0]
+
     def dispose(self) -> None:
+        with self._marker_lock:
+            if self._marker_conn is not None:
+                self._marker_conn.close()
+                self._marker_conn = None
         self.engine.dispose()
 
 
@@ -43,8 +73,8 @@ def _sqlite_pragmas(dbapi_conn, _record) -> None:
 
 def _sqlite_begin(conn) -> None:
     # IMMEDIATE takes the write lock up front: concurrent writers wait (busy_timeout) instead
-    # of failing when a read-then-write transaction tries to upgrade its lock.
-    conn.exec_driver_sql("BEGIN IMMEDIATE")
+    # of failing when a read-then-write transaction tries to upgrade its lock. Reads need none.
+    conn.exec_driver_sql("BEGIN" if conn.get_execution_options().get("rd_read_only") else "BEGIN IMMEDIATE")
 
 
 def now() -> float:

@@ -15,6 +15,7 @@ from ..auth.permissions import AccessDenied, declared, require, socket_error
 
 log = logging.getLogger("dashboard.realtime")
 _credentials: dict[tuple[str, str], str | None] = {}
+_principals: dict[tuple[str, str], tuple[object, int | None, float]] = {}  # reused while valid
 
 
 def make_socketio(async_mode: str, message_queue: str | None, origin_allowed) -> SocketIO:
@@ -36,15 +37,30 @@ def same_origin_or_embed(embed_origins):
     return allowed
 
 
+PRINCIPAL_REUSE_S = 1.0  # at most this long, and only while the database is unchanged
+
+
 def socket_principal():
     """The principal of the current Socket.IO event, re-validated at every event, so a
-    logout, revocation or expiry takes effect on open sockets at once."""
+    logout, revocation or expiry takes effect on open sockets at once. What was resolved is
+    reused while nothing was committed to the database since (any process: SQLite's
+    data_version) and for at most a second: a 20 Hz drive stream needs no queries per command."""
     if "_socket_principal" in g:
         return g._socket_principal
-    credential = _credentials.get((request.namespace, request.sid))
-    principal = principal_for_credential(credential) if credential else current_user
-    if not getattr(principal, "is_authenticated", False):
-        principal = current_user  # anonymous
+    from ..state import state
+
+    key = (request.namespace, request.sid)
+    marker, now = state().db.change_marker(), time.monotonic()
+    cached = _principals.get(key)
+    if cached is not None and marker is not None and cached[1] == marker and now - cached[2] < PRINCIPAL_REUSE_S:
+        principal = cached[0]
+    else:
+        credential = _credentials.get(key)
+        principal = principal_for_credential(credential) if credential else current_user._get_current_object()
+        if not getattr(principal, "is_authenticated", False):
+            principal = current_user._get_current_object()  # anonymous
+        if key in _credentials:  # a connected socket (not one being refused)
+            _principals[key] = (principal, marker, now)
     g._socket_principal = principal
     return principal
 
@@ -82,6 +98,7 @@ class PackageNamespace(Namespace):
         if isinstance(auth, dict) and isinstance(auth.get("token"), str):
             credential = auth["token"][:600]
         _credentials[(request.namespace, request.sid)] = credential
+        _principals.pop((request.namespace, request.sid), None)  # a sid is never reused, but be sure
         principal = socket_principal()
         if not getattr(principal, "is_authenticated", False):
             _credentials.pop((request.namespace, request.sid), None)
@@ -96,6 +113,7 @@ class PackageNamespace(Namespace):
             self.disconnected()
         finally:
             _credentials.pop((request.namespace, request.sid), None)
+            _principals.pop((request.namespace, request.sid), None)
 
     def connected(self, principal) -> None:
         pass

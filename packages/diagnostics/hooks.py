@@ -196,7 +196,7 @@ def dashboard_migrations(package):
 
 @hookimpl
 def dashboard_setup(package):
-    monitor = Monitor(package, current_app.extensions["socketio"])
+    monitor = Monitor(package)
     _monitors[package.id] = monitor
     package.add_blueprint(create_api(package, monitor))
     if _logs not in logging.getLogger().handlers:

@@ -17,6 +17,7 @@ from .health import dashboard_health, robot_health
 
 HISTORY_POINTS = 600  # ten minutes at one point per second
 TICK_S = 0.05
+UNWATCHED_STOP_S = 60.0  # a dashboard without robots stops watching this long after the last look
 
 
 def create_events_table(conn) -> None:
@@ -28,9 +29,8 @@ def create_events_table(conn) -> None:
 
 
 class Monitor:
-    def __init__(self, package, socketio):
-        self.pkg = package
-        self.socketio = socketio
+    def __init__(self, package):
+        self.pkg = package  # no reference to the app: the thread ends when the app goes
         self.illumination: dict[str, illumination.IlluminationMonitor] = {}
         self.history: deque[dict] = deque(maxlen=HISTORY_POINTS)
         self.current: list[dict] = []
@@ -39,6 +39,7 @@ class Monitor:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._last_demand = time.monotonic()
 
     @property
     def settings(self):
@@ -115,7 +116,9 @@ class Monitor:
     # -- checks and the event log ----------------------------------------------------------
     def evaluate(self) -> list[dict]:
         self.robots = robot_health(self.pkg.robots)
-        result = checks.evaluate(self.settings, dashboard_health(self.socketio), self.robots,
+        from flask import current_app
+
+        result = checks.evaluate(self.settings, dashboard_health(current_app.extensions["socketio"]), self.robots,
                                  self.camera_states(), self.illumination_report())
         # An event when a check's status changes, or its verdict (unstable -> too_dark).
         state = lambda c: (c["status"], c["value"] if isinstance(c["value"], str) else None)  # noqa: E731
@@ -149,6 +152,12 @@ class Monitor:
             if app is None:  # the app is gone (tests make many): so is the monitor
                 return
             now = time.monotonic()
+            with app.app_context():
+                robots = self.pkg.robots
+            if not (robots and robots.links) and now - self._last_demand > UNWATCHED_STOP_S:
+                with self._lock:
+                    self._thread = None  # started again by the next look (page, API, alerts)
+                return
             try:
                 with app.app_context():
                     if now >= next_sample:
@@ -166,6 +175,7 @@ class Monitor:
 
     def ensure_started(self) -> None:
         """Start the thread on first use (a page, an API call, an alerts poll), not at import."""
+        self._last_demand = time.monotonic()
         if self._thread is not None:
             return
         import weakref

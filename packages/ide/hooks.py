@@ -214,7 +214,6 @@ def dashboard_setup(package):
                "docker": DockerRunner(install_id, settings, log)}
     mgr = Manager(specs, settings, runners, package.data_dir, log)
     mgr.cleanup_orphans()
-    mgr.start_reaper()
     _managers[package.id] = mgr
     package.add_blueprint(create_api(package))
     pages = {p.id for p in package.manifest.pages}

@@ -152,6 +152,8 @@ class Manager:
                                    f"{self.settings.max_instances}); stop one first", status=429)
             instance = self._new_instance(spec, key)
             self._instances[key] = instance
+            if self._reaper is None:
+                self.start_reaper()  # idle shutdown and exit detection, once something runs
         threading.Thread(target=self._launch, args=(spec, instance), name=f"ide-start-{instance.id}",
                          daemon=True).start()
         return instance

@@ -257,11 +257,7 @@ class TeleopNamespace(PackageNamespace):
             link_seq = link.drive(v, omega)
         except Exception as exc:
             return _error("robot_unreachable", str(exc), 503)
-        ack = None
-        while ack is None and time.monotonic() - sent < 0.25:
-            ack = link.ack(link_seq)
-            if ack is None:
-                time.sleep(0.0005)
+        ack = link.wait_ack(link_seq, timeout=0.25)
         if ack is None:
             return {"ok": True, "seq": seq, "held": "no acknowledgement from the robot", "applied": None}
         return {"ok": True, "seq": seq, "held": ack.held, "applied": {"v": ack.v, "omega": ack.omega},
