@@ -1,6 +1,8 @@
 """The diagnostics page in real Chromium against the simulated robot: live plots, the
 illumination verdict following the sim's room light, and an alert banner on another page."""
 
+import re
+
 import pytest
 from playwright.sync_api import expect
 from robot_stack import ROBOT
@@ -20,7 +22,8 @@ def test_live_plots_illumination_verdict_and_alert_banner(stack, new_page):
     page = w.page
     ui_login(page, stack, "ada")
     page.goto(f"{stack.url}/diagnostics/overview")
-    page.wait_for_function("Number(document.querySelector('#plot-latency').dataset.points || 0) >= 3", timeout=15_000)
+    # (the page's CSP allows no eval, so wait on attributes rather than with a JS predicate)
+    expect(page.locator("#plot-latency")).to_have_attribute("data-points", re.compile(r"^([3-9]|\d{2,})$"), timeout=15_000)
     points, last, series = plot_state(page, "latency")
     assert f"{ROBOT}.latency_ms" in series and f"{CAMERA}.frame_age_ms" in series
     page.wait_for_timeout(2500)

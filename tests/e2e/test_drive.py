@@ -6,6 +6,7 @@ import time
 
 import pytest
 import requests
+from helpers import wait_for
 from playwright.sync_api import expect
 from robot_stack import ROBOT
 from ui import ui_login
@@ -39,7 +40,8 @@ def test_camera_views_show_frames_that_change(stack, new_page):
     assert float(socket_img.get_attribute("data-age")) < 500  # and they are fresh
     w.page.click(f'section[data-camera="{ROBOT}/front"] .camera-mjpeg-box summary')
     mjpeg = w.page.locator(f'section[data-camera="{ROBOT}/front"] img.camera-mjpeg')
-    w.page.wait_for_function("el => el.naturalWidth === 640", arg=mjpeg.element_handle(), timeout=10_000)
+    # polled from here: the page's CSP forbids eval, which JS-predicate waiting may need
+    assert wait_for(lambda: mjpeg.evaluate("el => el.naturalWidth") == 640, 10, 0.1)
     shots = [mjpeg.screenshot() for _ in range(2) if not w.page.wait_for_timeout(300)]
     assert shots[0] != shots[1]  # the <img> is a live stream, not a still
     assert w.errors == []

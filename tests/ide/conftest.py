@@ -53,11 +53,27 @@ class Gateway:
             assert self.services(s)[service]["state"] == "ready", self.services(s)[service]
         return self.services(s)[service]
 
+    def ws(self, s, service: str, path: str = "ws", origin: str | None = None, **kw):
+        """A WebSocket through the proxy with ``s``'s session cookie, from our origin by default."""
+        import websocket
+
+        return websocket.create_connection(f"ws://{self.url[7:]}/ide/{service}/{path}", timeout=5,
+                                           cookie=self.cookie_header(s), origin=self.url if origin is None else origin, **kw)
+
     def cookie_header(self, s) -> str:
         return "; ".join(f"{c.name}={c.value}" for c in s.cookies)
 
     def log_text(self) -> str:
         return "\n".join(self.server.lines)
+
+
+def assert_echoes(ws, binary_size: int) -> None:
+    """The echo service sends back text as text and binary as binary, byte for byte."""
+    ws.send("from the browser")
+    assert ws.recv() == "from the browser"
+    blob = os.urandom(binary_size)
+    ws.send_binary(blob)
+    assert ws.recv() == blob
 
 
 @pytest.fixture

@@ -6,8 +6,7 @@ import os
 import signal
 
 import pytest
-import websocket
-from conftest import TEST_IMAGE, docker_settings
+from conftest import TEST_IMAGE, assert_echoes, docker_settings
 from helpers import wait_for
 
 from servers import LiveServer
@@ -33,13 +32,8 @@ def test_a_service_container_is_proxied_and_removed_on_stop(gateway, docker_engi
     assert container.image.tags == [TEST_IMAGE]
     got = dev.get(gw.url + "/ide/echo/inside?x=2").json()
     assert got["service"] == "echo" and got["path"] == "/inside?x=2"
-    ws = websocket.create_connection(f"ws://{gw.url[7:]}/ide/echo/ws", cookie=gw.cookie_header(dev),
-                                     origin=gw.url, timeout=5)
-    ws.send("from the browser")
-    assert ws.recv() == "from the browser"
-    blob = os.urandom(70_000)
-    ws.send_binary(blob)
-    assert ws.recv() == blob
+    ws = gw.ws(dev, "echo")
+    assert_echoes(ws, 70_000)
     ws.close()
     logs = dev.get(gw.url + "/api/ide/services/echo/logs").json()["text"]
     assert "GET /inside?x=2" in logs  # the container's own output

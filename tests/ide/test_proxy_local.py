@@ -12,15 +12,10 @@ import psutil
 import pytest
 import requests
 import websocket
+from conftest import assert_echoes
 from helpers import wait_for
 
 from servers import LiveServer
-
-
-def ws_connect(gw, s, service: str, path: str = "ws", origin: str | None = None, **kw):
-    origin = gw.url if origin is None else origin
-    return websocket.create_connection(f"ws://{gw.url[7:]}/ide/{service}/{path}", timeout=5,
-                                       cookie=gw.cookie_header(s), origin=origin, **kw)
 
 
 def test_http_reaches_the_service_without_the_dashboards_credentials(gateway):
@@ -51,16 +46,12 @@ def test_websocket_echo_through_the_proxy(gateway):
     gw = gateway()
     dev = gw.session("dev")
     gw.start(dev, "echo")
-    ws = ws_connect(gw, dev, "echo", subprotocols=["binary"])
+    ws = gw.ws(dev, "echo", subprotocols=["binary"])
     assert ws.getsubprotocol() == "binary"  # negotiated with the service, not by the proxy
-    ws.send("hello")
-    assert ws.recv() == "hello"
-    blob = os.urandom(100_000)
-    ws.send_binary(blob)
-    assert ws.recv() == blob
+    assert_echoes(ws, 100_000)
     ws.close()
     with pytest.raises(websocket.WebSocketBadStatusException) as refused:
-        ws_connect(gw, dev, "echo", origin="http://evil.example")
+        gw.ws(dev, "echo", origin="http://evil.example")
     assert refused.value.status_code == 403
 
 
@@ -77,7 +68,7 @@ def test_viewer_and_operator_cannot_start_or_reach_a_service(gateway):
     for s in (val, op):
         assert s.get(gw.url + "/ide/echo/").status_code == 403
         with pytest.raises(websocket.WebSocketBadStatusException) as refused:
-            ws_connect(gw, s, "echo")
+            gw.ws(s, "echo")
         assert refused.value.status_code == 403
     assert val.get(gw.url + "/ide/board/").status_code == 403
     assert op.get(gw.url + "/ide/board/").json()["service"] == "board"
@@ -108,7 +99,7 @@ def test_an_ended_session_loses_http_and_an_open_websocket_at_once(gateway, endi
     gw = gateway()
     dev = gw.session("dev")
     gw.start(dev, "echo")
-    ws = ws_connect(gw, dev, "echo")
+    ws = gw.ws(dev, "echo")
     ws.send("still here")
     assert ws.recv() == "still here"
     other_tab = gw.session("dev")  # the same user elsewhere keeps access
@@ -162,7 +153,7 @@ def test_idle_services_are_stopped(gateway):
     gw = gateway(settings="[packages.ide]\nidle_minutes = 0.02\n")
     dev = gw.session("dev")
     gw.start(dev, "echo")
-    ws = ws_connect(gw, dev, "echo")
+    ws = gw.ws(dev, "echo")
     time.sleep(3.5)  # an open WebSocket counts as use
     assert gw.services(dev)["echo"]["state"] == "ready"
     ws.close()
