@@ -25,6 +25,8 @@ from robot_agent.link.server import parse_listen
 log = logging.getLogger("dashboard.robots")
 PING_PERIOD = 1.0
 LATENCY_WINDOW = 5  # pings: the latency figure follows a change within about 5 s
+RATE_WINDOW_S = 2.0  # stream rates are measured over this many seconds
+RATE_SAMPLES = 256  # arrivals kept per stream (enough for 2 s at 120 Hz)
 BACKOFF = (0.2, 0.5, 1, 2, 4, 8)
 
 
@@ -45,6 +47,7 @@ class RobotLink:
         self.offsets: deque[float] = deque(maxlen=60)  # agent clock - dashboard clock, seconds
         self.latest: dict[str, Data] = {}
         self.received_at: dict[str, float] = {}  # stream -> when its newest value arrived (dashboard clock)
+        self._arrivals: dict[str, deque[tuple[float, int]]] = {}  # stream -> recent (time, bytes), for rates
         self._new_data = threading.Condition()
         self.events: deque[Event] = deque(maxlen=100)
         self._subs: dict[str, list[Callable[[Data], None]]] = {}
@@ -125,6 +128,16 @@ class RobotLink:
                 if remaining <= 0 or self._stop.is_set():
                     return None
                 self._new_data.wait(remaining)
+
+    def rate(self, stream: str, window: float = RATE_WINDOW_S) -> tuple[float, float] | None:
+        """(values per second, payload bytes per second) of ``stream`` over the last ``window``
+        seconds as received here, or None if nothing arrived in that time."""
+        now = time.time()
+        recent = [(t, n) for t, n in list(self._arrivals.get(stream, ())) if now - t <= window]
+        if len(recent) < 2:
+            return None
+        span = recent[-1][0] - recent[0][0]
+        return ((len(recent) - 1) / span, sum(n for _, n in recent[1:]) / span) if span > 0 else None
 
     def age(self, stream: str) -> float | None:
         """Seconds since the newest value of ``stream`` arrived, or None if none did."""
@@ -271,7 +284,9 @@ class RobotLink:
         if isinstance(msg, Data):
             with self._new_data:
                 self.latest[msg.stream] = msg
-                self.received_at[msg.stream] = time.time()
+                self.received_at[msg.stream] = now = time.time()
+                size = len(msg.payload) if isinstance(msg.payload, (bytes, bytearray)) else 0
+                self._arrivals.setdefault(msg.stream, deque(maxlen=RATE_SAMPLES)).append((now, size))
                 self._new_data.notify_all()
             for callback in list(self._subs.get(msg.stream, ())):
                 try:

@@ -106,9 +106,13 @@ def graph_of(link) -> dict:
     """Nodes and topics: the ROS graph from a ROS backend; a sim agent's own streams otherwise."""
     if "ros_graph" in link.description.get("capabilities", []):
         return {"source": "ros", **link.call("ros.graph", timeout=5.0)}
-    streams = link.description.get("streams", {})
-    topics = [{"name": name, "types": [kind], "publishers": 1, "subscribers": int(name in link.latest),
-               "age_s": None if link.age(name) is None else round(link.age(name), 3)} for name, kind in sorted(streams.items())]
+    topics = []
+    for name, kind in sorted(link.description.get("streams", {}).items()):
+        measured = link.rate(name)  # as received here, for the streams the dashboard follows
+        topics.append({"name": name, "types": [kind], "publishers": 1, "subscribers": int(name in link.latest),
+                       "age_s": None if link.age(name) is None else round(link.age(name), 3),
+                       "rate_hz": round(measured[0], 2) if measured else None,
+                       "bandwidth_bps": round(measured[1]) if measured else None})
     return {"source": "agent", "nodes": [f"/{link.name}/robot_agent"], "topics": topics}
 
 

@@ -84,6 +84,8 @@ def test_the_sim_agent_lists_its_own_streams(robot_app):
     assert graph["source"] == "agent"
     topics = {t["name"]: t for t in graph["topics"]}
     assert topics["camera/front"]["types"] == ["jpeg"] and topics["camera/front"]["subscribers"] == 1
+    cam = topics["camera/front"]  # the sim camera runs at 30 fps: measured as received, within 10%
+    assert 27 <= cam["rate_hz"] <= 33 and cam["bandwidth_bps"] > 27 * 10_000, cam
     assert get(robot_app, "/api/diagnostics/ros/graph?robot=nope").status_code == 404
     echo = get(robot_app, f"/api/diagnostics/ros/echo?robot={ROBOT}&topic=/camera")
     assert echo.status_code == 409 and "no ROS backend" in echo.json["error"]["message"]

@@ -158,7 +158,8 @@
         const button = el("button", { type: "button", className: "button", textContent: "Inspect" });
         button.disabled = g.source !== "ros";
         button.addEventListener("click", () => inspect(t.name));
-        return el("tr", {}, el("td", { textContent: t.name }), el("td", { textContent: t.types.join(", ") }),
+        const rate = t.rate_hz != null ? ` · ${fmt(t.rate_hz)} Hz · ${fmt((t.bandwidth_bps || 0) / 1024)} KiB/s` : "";
+        return el("tr", { dataset: { topic: t.name } }, el("td", { textContent: t.name + rate }), el("td", { textContent: t.types.join(", ") }),
           el("td", { textContent: t.publishers }), el("td", { textContent: t.subscribers }), el("td", {}, button));
       }));
     } catch (e) {
