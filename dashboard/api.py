@@ -9,6 +9,7 @@ from .cms.package import Package, PackageError
 from .storage import Migration
 from .web.realtime import PackageNamespace, socket_principal, still_valid
 from .web.rest import ApiBlueprint, ApiError, ApiModel, not_found
+from .web.security import allow_framing_from, same_origin_only
 
 
 def audit(action: str, target: str = "", *, ok: bool = True, **detail) -> None:
@@ -38,6 +39,7 @@ def support_snapshot() -> dict:
 
 __all__ = [
     "AccessDenied", "ApiBlueprint", "ApiError", "ApiModel", "Migration", "Package", "PackageError",
-    "PackageNamespace", "audit", "check", "current_principal", "hookimpl", "not_found", "public",
-    "require", "require_dynamic", "socket_principal", "still_valid", "support_snapshot",
+    "PackageNamespace", "allow_framing_from", "audit", "check", "current_principal", "hookimpl", "not_found", "public",
+    "require", "require_dynamic", "same_origin_only", "socket_principal", "still_valid",
+    "support_snapshot",
 ]

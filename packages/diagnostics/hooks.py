@@ -14,7 +14,7 @@ from dashboard.api import ApiBlueprint, ApiError, Migration, audit, current_prin
     support_snapshot
 
 from . import bundle
-from .health import dashboard_health
+from .health import dashboard_health, robot_health
 from .monitor import Monitor, create_events_table
 from .settings import Settings
 
@@ -132,8 +132,6 @@ def create_api(package, monitor: Monitor) -> ApiBlueprint:
     @api.get("/health", permission=view, response=Health,
              summary="Health of the dashboard's machine and process, and of every robot's host")
     def health():
-        from .health import robot_health
-
         return {"dashboard": dashboard_health(current_app.extensions["socketio"]), "robots": robot_health(package.robots)}
 
     @api.get("/checks", permission=view, response=list[Check],
@@ -172,8 +170,6 @@ def create_api(package, monitor: Monitor) -> ApiBlueprint:
              summary="A support bundle (zip): versions, packages, recent logs, settings without secrets, checks")
     def support_bundle():
         snap = support_snapshot()
-        from .health import robot_health
-
         data = bundle.build(
             settings={"config": snap["config"], "settings_file": snap["settings_file"]},
             packages=snap["packages"], logs=list(_logs.lines), checks=monitor.evaluate(),

@@ -8,8 +8,8 @@ from typing import Literal
 from flask import Blueprint, abort, url_for
 from pydantic import BaseModel, Field
 
-from dashboard.api import ApiBlueprint, ApiError, audit, check, current_principal, hookimpl, not_found, \
-    require_dynamic, still_valid
+from dashboard.api import ApiBlueprint, ApiError, allow_framing_from, audit, check, current_principal, hookimpl, \
+    not_found, require_dynamic, same_origin_only, still_valid
 
 from . import proxy
 from .instances import READY, Manager, StartRefused
@@ -77,10 +77,9 @@ def describe(spec, user: str) -> dict:
     mgr = manager()
     inst = mgr.get(spec, user)
     open_path = spec.open_path.format(proxy_path=_proxy_prefix(spec.id).lstrip("/")).lstrip("/")
+    runner, problems = mgr.placement(spec) if inst is None else (inst.runner, [])
     out = {"id": spec.id, "title": spec.title, "description": spec.description, "scope": spec.scope,
-           "state": "stopped", "problems": mgr.problems(spec) if inst is None else [],
-           "runner": mgr.runner_for(spec) if inst is None else inst.runner,
-           "url": _proxy_prefix(spec.id) + open_path}
+           "state": "stopped", "problems": problems, "runner": runner, "url": _proxy_prefix(spec.id) + open_path}
     if inst is not None:
         out.update(state=inst.state, error=inst.error, started_at=inst.started_at, ready_at=inst.ready_at,
                    idle_s=round(inst.idle_s(), 1))
@@ -174,8 +173,6 @@ def create_mount(service_ids: list[str]) -> Blueprint:
             abort(503, f"{spec.title} is {state}; start it from the IDE page")
         inst.touch()
         if proxy.is_websocket():
-            from dashboard.web.security import same_origin_only
-
             same_origin_only()
             principal = current_principal._get_current_object()
             inst.connections += 1
@@ -186,8 +183,6 @@ def create_mount(service_ids: list[str]) -> Blueprint:
                     and manager().get(spec, principal.name) is inst)
             finally:
                 inst.connections -= 1
-        from dashboard.web.security import allow_framing_from
-
         allow_framing_from([])  # the launch page may show it in a frame; the CSP is the service's own
         resp = proxy.forward_http(inst.port, subpath, _proxy_prefix(service), on_activity=inst.touch)
         resp.headers.add("Content-Security-Policy", "frame-ancestors 'self'")

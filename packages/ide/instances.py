@@ -109,34 +109,23 @@ class Manager:
         with self._lock:
             return list(self._instances.values())
 
-    def runner_for(self, spec: ServiceSpec) -> str:
+    def placement(self, spec: ServiceSpec) -> tuple[str, list[str]]:
+        """Where the service would run (``local`` or ``docker``) and why it cannot start there
+        (empty when it can, else with what to install). Asks the Docker engine at most once."""
         choice = self.settings.runner
-        if choice == "auto":
-            if not spec.docker:
-                return "local"
+        if choice != "local" and spec.docker:  # services with docker = false need the host (X tools)
             try:
                 self.runners["docker"].check_image()
-                return "docker"
-            except RunnerUnavailable:
-                return "local"
-        if choice == "docker" and not spec.docker:
-            return "local"  # e.g. the desktop needs the host's X tools
-        return choice
-
-    def problems(self, spec: ServiceSpec) -> list[str]:
-        """Why the service cannot start here (empty when it can), with what to install."""
-        runner = self.runner_for(spec)
-        if runner == "docker":
-            try:
-                self.runners["docker"].check_image()
+                return "docker", []
             except RunnerUnavailable as exc:
-                return [str(exc)]
-            return []
-        return [f"{r.program} is not installed: {r.hint}".rstrip(": ") for r in missing(spec, self.settings.programs)]
+                if choice == "docker":
+                    return "docker", [str(exc)]
+        return "local", [f"{r.program} is not installed: {r.hint}".rstrip(": ")
+                         for r in missing(spec, self.settings.programs)]
 
     # -- start / stop --------------------------------------------------------------------
     def start(self, spec: ServiceSpec, user: str) -> Instance:
-        problems = self.problems(spec)
+        runner, problems = self.placement(spec)
         if problems:
             raise StartRefused("; ".join(problems), status=503)
         with self._lock:
@@ -150,7 +139,7 @@ class Manager:
             if len(running) >= self.settings.max_instances:
                 raise StartRefused(f"{len(running)} IDE services already run (the limit is "
                                    f"{self.settings.max_instances}); stop one first", status=429)
-            instance = self._new_instance(spec, key)
+            instance = self._new_instance(spec, key, runner)
             self._instances[key] = instance
             if self._reaper is None:
                 self.start_reaper()  # idle shutdown and exit detection, once something runs
@@ -166,7 +155,7 @@ class Manager:
         self._halt(instance)
         return True
 
-    def _new_instance(self, spec: ServiceSpec, key) -> Instance:
+    def _new_instance(self, spec: ServiceSpec, key, runner: str) -> Instance:
         owner = key[1]
         instance_id = f"{spec.id}-{secrets.token_hex(4)}"
         workspace = Path(self.settings.workspace_root or self.data_dir / "workspaces").expanduser()
@@ -174,7 +163,7 @@ class Manager:
         workspace.mkdir(parents=True, exist_ok=True)
         instance_dir = self.data_dir / "instances" / instance_id
         instance_dir.mkdir(parents=True, exist_ok=True)
-        return Instance(id=instance_id, service=spec.id, owner=owner, runner=self.runner_for(spec),
+        return Instance(id=instance_id, service=spec.id, owner=owner, runner=runner,
                         workspace=workspace, instance_dir=instance_dir, port=free_port(),
                         ports={name: free_port() for name in spec.ports},
                         display=free_display() if spec.display else None, package_dir=spec.package_dir)

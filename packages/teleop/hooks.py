@@ -270,30 +270,27 @@ class TeleopNamespace(PackageNamespace):
             self._stop(robot)
         return {"ok": True}
 
+    def _latch(self, robot: str, send, action: str) -> dict:
+        """Send an e-stop change to the robot, audit it, and show everyone the new state."""
+        try:
+            send(self.t.link(robot))
+        except Exception as exc:
+            return _error("robot_unreachable", str(exc), 503)
+        audit(action, robot)
+        time.sleep(0.05)  # the agent's e-stop event arrives before the state is broadcast
+        self._broadcast(robot)
+        return {"ok": True}
+
     @require("teleop.view")
     @for_robot
     def on_estop(self, robot, data):
-        link = self.t.link(robot)
-        try:
-            link.estop(f"e-stop by {socket_principal().name}")
-        except Exception as exc:
-            return _error("robot_unreachable", str(exc), 503)
-        audit("teleop_estop", robot)
-        time.sleep(0.05)
-        self._broadcast(robot)
-        return {"ok": True}
+        who = socket_principal().name
+        return self._latch(robot, lambda link: link.estop(f"e-stop by {who}"), "teleop_estop")
 
     @require("teleop.override")
     @for_robot
     def on_clear_estop(self, robot, data):
-        try:
-            self.t.link(robot).clear_estop()
-        except Exception as exc:
-            return _error("robot_unreachable", str(exc), 503)
-        audit("teleop_clear_estop", robot)
-        time.sleep(0.05)
-        self._broadcast(robot)
-        return {"ok": True}
+        return self._latch(robot, lambda link: link.clear_estop(), "teleop_clear_estop")
 
     def disconnected(self) -> None:
         self.t.rate.forget(request.sid)

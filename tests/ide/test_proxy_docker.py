@@ -6,7 +6,7 @@ import os
 import signal
 
 import pytest
-from conftest import TEST_IMAGE, assert_echoes, docker_settings
+from ide_support import TEST_IMAGE, assert_echoes, docker_settings
 from helpers import wait_for
 
 from servers import LiveServer

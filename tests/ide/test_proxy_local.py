@@ -12,7 +12,7 @@ import psutil
 import pytest
 import requests
 import websocket
-from conftest import assert_echoes
+from ide_support import assert_echoes
 from helpers import wait_for
 
 from servers import LiveServer
