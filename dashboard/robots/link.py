@@ -102,7 +102,10 @@ class RobotLink:
         if callback is not None:
             listeners.append(callback)
         if first and self.online:
-            self._send(Subscribe(stream=stream))
+            try:
+                self._send(Subscribe(stream=stream))
+            except LinkError:
+                pass  # the link just dropped: the subscription is recorded and sent again on reconnect
 
     def unsubscribe(self, stream: str, callback=None) -> None:
         listeners = self._subs.get(stream)
