@@ -151,24 +151,39 @@ async def mjpeg_viewer(viewer: Viewer, port: int, token: str, stop: asyncio.Even
 
 
 async def socketio_viewer(viewer: Viewer, port: int, token: str, stop: asyncio.Event, consume_s: float = 0.0):
-    import socketio
+    """A Socket.IO client as lean as the foxglove one (the `websockets` library, the protocol by
+    hand: Engine.IO 4 / Socket.IO 5 text packets): it acknowledges each frame as the browser's
+    camera view does, after ``consume_s`` of the viewer's own work."""
+    import websockets
 
-    client = socketio.AsyncClient(reconnection=False)
-    offset = {"agent": 0.0}
-
-    @client.on("frame", namespace="/camera")
-    async def on_frame(msg):
-        viewer.got(msg["stamp"] - msg["clock_offset"])  # agent clock -> dashboard clock (same host)
-        if consume_s:
-            await asyncio.sleep(consume_s)  # the viewer's code is slow
-        return True
-
-    await client.connect(f"http://127.0.0.1:{port}", namespaces=["/camera"], transports=["websocket"],
-                         auth={"token": token}, wait_timeout=10)
-    await client.call("watch", {"camera": f"{ROBOT}/front"}, namespace="/camera", timeout=10)
-    await stop.wait()
-    del offset
-    await client.disconnect()
+    async with websockets.connect(f"ws://127.0.0.1:{port}/socket.io/?EIO=4&transport=websocket",
+                                  max_size=2**24) as ws:  # offers permessage-deflate, as browsers do
+        assert (await ws.recv()).startswith("0{")  # engine.io open
+        await ws.send("40/camera," + json.dumps({"token": token}))
+        await ws.send('42/camera,1["watch",' + json.dumps({"camera": f"{ROBOT}/front"}) + "]")
+        head = "451-/camera,"
+        ack, stamp = None, None
+        while not stop.is_set():
+            try:
+                msg = await asyncio.wait_for(ws.recv(), 0.5)
+            except asyncio.TimeoutError:
+                continue
+            if isinstance(msg, str):
+                if msg == "2":
+                    await ws.send("3")  # engine.io ping -> pong
+                elif msg.startswith(head):  # a frame event; its binary attachment comes next
+                    body = msg[len(head):]
+                    ack = int(body[:body.index("[")])
+                    meta = json.loads(body[body.index("["):])[1]
+                    stamp = meta["stamp"] - meta["clock_offset"]  # agent clock -> dashboard clock (same host)
+                continue
+            if ack is None:
+                continue
+            viewer.got(stamp)
+            if consume_s:
+                await asyncio.sleep(consume_s)  # the viewer's code is slow
+            await ws.send(f"43/camera,{ack}[true]")
+            ack = None
 
 
 async def foxglove_viewer(viewer: Viewer, port: int, stop: asyncio.Event):

@@ -7,6 +7,7 @@ from .auth.permissions import AccessDenied, check, public, require, require_dyna
 from .cms.hookspecs import hookimpl
 from .cms.package import Package, PackageError
 from .storage import Migration
+from .web.direct_emit import BinaryEvent, Channel
 from .web.realtime import PackageNamespace, socket_principal, still_valid
 from .web.rest import ApiBlueprint, ApiError, ApiModel, not_found
 from .web.security import allow_framing_from, same_origin_only
@@ -20,6 +21,16 @@ def audit(action: str, target: str = "", *, ok: bool = True, **detail) -> None:
 
     actor = getattr(current_principal, "name", "system") if current_principal else "system"
     _record(state().db, actor, action, target, ok=ok, ip=request.remote_addr or "", **detail)
+
+
+def direct_channel(namespace: str, sid: str) -> Channel | None:
+    """A channel that writes ``BinaryEvent``s straight to Socket.IO client ``sid`` (one
+    encoding for many clients, a non-blocking send), or None where only emit works (another
+    async mode, long-polling, another process): see dashboard/web/direct_emit.py."""
+    from .state import state
+
+    direct = state().direct
+    return direct.channel(namespace, sid) if direct is not None else None
 
 
 def support_snapshot() -> dict:
@@ -38,8 +49,8 @@ def support_snapshot() -> dict:
 
 
 __all__ = [
-    "AccessDenied", "ApiBlueprint", "ApiError", "ApiModel", "Migration", "Package", "PackageError",
-    "PackageNamespace", "allow_framing_from", "audit", "check", "current_principal", "hookimpl", "not_found", "public",
+    "AccessDenied", "ApiBlueprint", "BinaryEvent", "Channel", "ApiError", "ApiModel", "Migration", "Package", "PackageError",
+    "PackageNamespace", "allow_framing_from", "audit", "check", "current_principal", "direct_channel", "hookimpl", "not_found", "public",
     "require", "require_dynamic", "same_origin_only", "socket_principal", "still_valid",
     "support_snapshot",
 ]

@@ -23,6 +23,7 @@ from .state import EXTENSION, DashboardState, state
 from .storage import Database, migrate
 from .storage.schema import CORE_MIGRATIONS
 from .web import errors, security
+from .web.direct_emit import DirectEmitter
 from .web.realtime import CoreNamespace, make_socketio, same_origin_or_embed
 from .web.shell import create_meta_api, create_shell_blueprint
 
@@ -55,6 +56,7 @@ def create_app(config: Config | None = None) -> Flask:
     st.socketio = make_socketio(config.async_mode, config.message_queue,
                                 same_origin_or_embed(lambda: st.core_settings().embed_origins))
     st.socketio.init_app(app)
+    st.direct = DirectEmitter(st.socketio)
 
     app.register_blueprint(create_shell_blueprint(st.limiter))
     app.register_blueprint(create_meta_api())

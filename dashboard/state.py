@@ -21,6 +21,7 @@ class DashboardState:
     registry: Any  # cms.registry.Registry
     secret_key: str
     socketio: Any = None
+    direct: Any = None  # web.direct_emit.DirectEmitter: camera frames written straight to sockets
     limiter: Any = None
     robots: Any = None  # robots.registry.Robots
     extras: dict[str, Any] = field(default_factory=dict)  # robot links etc. added by later parts

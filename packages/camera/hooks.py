@@ -12,10 +12,10 @@ from .outq import unpack_outq
 from flask import Response, current_app, request, stream_with_context, url_for
 from pydantic import BaseModel, Field
 
-from dashboard.api import (ApiBlueprint, ApiError, ApiModel, PackageNamespace, current_principal, hookimpl,
+from dashboard.api import (ApiBlueprint, ApiError, ApiModel, PackageNamespace, current_principal, direct_channel, hookimpl,
                            not_found, require, socket_principal, still_valid)
 
-from . import cameras, fanout
+from . import cameras, mjpeg_fanout, socket_fanout
 
 BOUNDARY = "rdframe"
 RECHECK_S = 2.0  # open streams re-check their viewer's credentials this often
@@ -94,8 +94,8 @@ def _serve_by_fanout(package, cam, sock, min_interval: float, principal, permiss
                       "Connection: close\r\n\r\n").encode())
     except OSError:
         return _Handed()
-    writer = fanout.for_camera(cam.link, cam.stream, BOUNDARY, package.log)
-    viewer = fanout.Viewer(sock, min_interval)
+    writer = mjpeg_fanout.for_camera(cam.link, cam.stream, BOUNDARY, package.log)
+    viewer = mjpeg_fanout.Viewer(sock, min_interval)
     writer.add(viewer)
     try:
         while not viewer.done.wait(RECHECK_S):
@@ -198,12 +198,18 @@ class CameraNamespace(PackageNamespace):
         cameras.ensure_subscribed(cam)
         sid, key = request.sid, (request.sid, cam.id)
         with self._lock:
-            if key in self._watchers:
-                return {"ok": True, "camera": cam.id}
+            if key in self._watchers and not self._watchers[key].is_set():
+                return {"ok": True, "camera": cam.id}  # already watching
             stop = threading.Event()
             self._watchers[key] = stop
-        self.socketio.start_background_task(self._send_loop, current_app._get_current_object(), sid, cam, stop,
-                                            1.0 / max_fps if max_fps else 0.0, socket_principal())
+        min_interval = 1.0 / max_fps if max_fps else 0.0
+        channel = direct_channel(self.namespace, sid)
+        if channel is not None:  # a WebSocket in this process: the camera's one writer serves it
+            writer = socket_fanout.for_camera(current_app._get_current_object(), cam, self.namespace, self.pkg.log)
+            writer.add(socket_fanout.Watcher(channel, socket_principal(), "camera.view", stop, min_interval))
+        else:
+            self.socketio.start_background_task(self._send_loop, current_app._get_current_object(), sid, cam, stop,
+                                                min_interval, socket_principal())
         return {"ok": True, "camera": cam.id}
 
     @require("camera.view")

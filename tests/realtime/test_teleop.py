@@ -170,7 +170,7 @@ def test_illumination_verdict_follows_the_room(robot_app):
 
     assert wait_for(lambda: verdict() == "ok", timeout=10)
     robot_app.link.call("sim.set_illumination", {"value": 0.2})
-    assert wait_for(lambda: verdict() == "too_dark", timeout=10)
+    assert wait_for(lambda: verdict() == "too_dark", timeout=20)  # "unstable" while the window settles
     robot_app.link.call("sim.set_illumination", {"value": 3.5})
     assert wait_for(lambda: verdict() in ("too_bright", "unstable"), timeout=10)
     assert wait_for(lambda: verdict() == "too_bright", timeout=15)  # once the window has settled

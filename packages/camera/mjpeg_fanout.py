@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass, field
 
 from .outq import unpack_outq
+from .pacing import FramePacer
 
 ACK_POLL_S = 0.004  # how often viewers with bytes in flight are looked at again
 # A viewer is ready for the newest frame once at most this much of the previous part is still
@@ -61,8 +62,7 @@ class Fanout:
         self._selector = selectors.DefaultSelector()
         self._selector.register(self._wake_r, selectors.EVENT_READ)
         self._part: tuple[int, bytes] | None = None  # (seq, part) of the newest frame
-        self._newest_at = 0.0  # when the newest frame arrived (monotonic)
-        self._interval = 1 / 30
+        self._pacer = FramePacer()
         link.subscribe(stream, self._on_frame)
         threading.Thread(target=self._run, name=f"mjpeg-{link.name}-{stream}", daemon=True).start()
 
@@ -74,10 +74,7 @@ class Fanout:
         self._wake()
 
     def _on_frame(self, _data) -> None:
-        now = time.monotonic()
-        if self._newest_at:  # the camera's frame interval, smoothed
-            self._interval += 0.1 * (min(now - self._newest_at, 1.0) - self._interval)
-        self._newest_at = now
+        self._pacer.arrived(time.monotonic())
         self._wake()
 
     def _wake(self) -> None:
@@ -177,9 +174,8 @@ class Fanout:
                 except OSError:
                     self._drop(v)
                     continue
-                waited = now - self._newest_at
-                if v.sent_seq != -1 and self._interval / 2 < waited < 2 * self._interval:
-                    continue  # a slow viewer ready late: the next frame is closer than this one is old
+                if self._pacer.wait_for_next(now, first=v.sent_seq == -1):
+                    continue
                 v.sent_seq, v.sent_at = seq, now
                 v.frames += 1
                 self._send(v, part)

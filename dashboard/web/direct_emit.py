@@ -1,0 +1,321 @@
+"""Direct writes to Socket.IO clients on an upgraded WebSocket: for one event sent to many
+clients at a high rate (camera frames).
+
+python-socketio encodes every emit for each client, queues it, and writes it from that
+client's own writer thread, and each acknowledgement wakes two threads and three parsers:
+about 0.4 ms of CPU per frame per viewer here. A ``BinaryEvent`` is encoded once; a fan-out
+thread writes it to every ready client with one non-blocking ``sendmsg``, and the client's
+acknowledgements of it are taken out of the input stream before wsproto sees them. The
+connection's own writes (engine.io pings, other events, replies) share a lock with direct writes
+and first finish a partly sent one, so frames never interleave with other messages.
+permessage-deflate is not negotiated: the big messages are JPEGs.
+
+Only for the threading async mode on Werkzeug (simple-websocket); anywhere else, and for
+clients on HTTP long-polling, ``channel()`` returns None and callers emit as usual."""
+
+from __future__ import annotations
+
+import socket
+import threading
+
+from engineio.async_drivers._websocket_wsgi import SimpleWebSocketWSGI
+from socketio import packet as sio_packet
+
+RECV_BYTES = 65536
+
+
+class GuardedSocket:
+    """A WebSocket's TCP socket, as simple-websocket uses it, shared with direct writes.
+
+    Reading, it also takes out the client's acknowledgements of direct writes, so that those
+    (one per camera frame) cost no parsing by wsproto, engine.io and python-socketio and no
+    wake-up of the connection's handler thread; every other frame passes through unchanged."""
+
+    def __init__(self, sock: socket.socket):
+        self._sock = sock
+        self._lock = threading.Lock()
+        self._pending: memoryview | None = None  # the rest of a direct write the socket did not take
+        self.closed = False
+        self._acks = AckFilter()
+
+    # -- what simple-websocket calls ---------------------------------------------------------------
+    def send(self, data) -> int:
+        with self._lock:
+            if self._pending is not None:
+                self._sock.sendall(self._pending)
+                self._pending = None
+            self._sock.sendall(data)
+        return len(data)
+
+    def recv(self, n: int) -> bytes:
+        while not self._acks.ready:
+            data = self._sock.recv(RECV_BYTES)
+            if not data:
+                return self._acks.take(n) if self._acks.ready else b""
+            self._acks.feed(data)
+        return self._acks.take(n)
+
+    def ack_handler(self, prefix: bytes, make):
+        """The handler of client text messages that start with ``prefix`` (b"43/camera,": an
+        acknowledgement), made by ``make()`` the first time; it returns True if it took one."""
+        if prefix not in self._acks.handlers:
+            self._acks.handlers[prefix] = make()
+        return self._acks.handlers[prefix]
+
+    def close(self) -> None:
+        self.closed = True
+        try:
+            self._sock.shutdown(socket.SHUT_RDWR)  # wakes a writer blocked in sendall
+        except OSError:
+            pass
+        with self._lock:  # no direct write runs, or starts, on a closed (maybe reused) fd
+            self._sock.close()
+
+    def __getattr__(self, name):  # fileno, getsockname, settimeout...
+        return getattr(self._sock, name)
+
+    # -- direct writes -------------------------------------------------------------------------------
+    def busy(self) -> bool:
+        return self.closed or self._pending is not None or self._lock.locked()
+
+    def send_nowait(self, buffers: list) -> bool:
+        """Send ``buffers`` as one unit without blocking; False if the socket is busy or closed.
+        What the kernel does not take now is kept, and sent before anything else."""
+        if not self._lock.acquire(blocking=False):
+            return False  # a connection write is in progress: try again later
+        try:
+            if self.closed or self._pending is not None:
+                return False
+            try:
+                n = self._sock.sendmsg(buffers, (), socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                n = 0
+            total = sum(len(b) for b in buffers)
+            if n < total:
+                self._pending = memoryview(b"".join(buffers))[n:]
+            return True
+        finally:
+            self._lock.release()
+
+    def flush_nowait(self) -> bool:
+        """Send more of a partly sent write; True once nothing is pending."""
+        if not self._lock.acquire(blocking=False):
+            return False
+        try:
+            if self._pending is None:
+                return True
+            if self.closed:
+                return False
+            try:
+                n = self._sock.send(self._pending, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return False
+            rest = self._pending[n:]
+            self._pending = rest if len(rest) else None
+            return self._pending is None
+        finally:
+            self._lock.release()
+
+
+class AckFilter:
+    """Splits the bytes a client sends into WebSocket frames: small whole text messages that a
+    handler takes are removed, everything else is kept, byte for byte, for wsproto."""
+
+    MAX_ACK = 125  # an acknowledgement is a short message: one-byte length, no fragments
+
+    def __init__(self):
+        self.handlers: dict[bytes, object] = {}
+        self._buf = bytearray()  # not yet classified
+        self._out = bytearray()  # for wsproto
+        self._through = 0  # bytes of the current frame still to pass through unread
+
+    @property
+    def ready(self) -> bool:
+        return bool(self._out)
+
+    def take(self, n: int) -> bytes:
+        chunk = bytes(self._out[:n])
+        del self._out[:n]
+        return chunk
+
+    def feed(self, data: bytes) -> None:
+        n = len(data) - 6
+        if 0 <= n <= self.MAX_ACK and data[0] == 0x81 and data[1] == 0x80 | n and not self._buf \
+                and not self._through and self.handlers:  # the usual read: exactly one short masked text frame
+            if self._take(_unmask(data[2:6], data[6:])):
+                return
+        buf = self._buf
+        buf += data
+        while buf:
+            if self._through:
+                k = min(self._through, len(buf))
+                self._out += buf[:k]
+                del buf[:k]
+                self._through -= k
+                continue
+            if len(buf) < 2:
+                return
+            length = buf[1] & 0x7F
+            masked = buf[1] & 0x80
+            head = 2 + (2 if length == 126 else 8 if length == 127 else 0) + (4 if masked else 0)
+            if len(buf) < head:
+                return
+            if length == 126:
+                length = int.from_bytes(buf[2:4], "big")
+            elif length == 127:
+                length = int.from_bytes(buf[2:10], "big")
+            if self.handlers and buf[0] == 0x81 and masked and length <= self.MAX_ACK:  # FIN, text
+                if len(buf) < head + length:
+                    return  # wait for the whole message
+                if self._take(_unmask(buf[head - 4:head], buf[head:head + length])):
+                    del buf[:head + length]
+                    continue
+            self._through = head + length
+
+    def _take(self, message: bytes) -> bool:
+        for prefix, handler in self.handlers.items():
+            if message.startswith(prefix):
+                return handler(message[len(prefix):])
+        return False
+
+
+def _unmask(mask: bytes, payload: bytes) -> bytes:
+    n = len(payload)
+    key = int.from_bytes((bytes(mask) * (n // 4 + 1))[:n], "big")
+    return (int.from_bytes(payload, "big") ^ key).to_bytes(n, "big")
+
+
+def frame_header(opcode: int, length: int) -> bytes:
+    """The header of a whole, unmasked server-to-client WebSocket frame (RFC 6455, 5.2)."""
+    if length < 126:
+        return bytes((0x80 | opcode, length))
+    if length < 65536:
+        return bytes((0x80 | opcode, 126)) + length.to_bytes(2, "big")
+    return bytes((0x80 | opcode, 127)) + length.to_bytes(8, "big")
+
+
+TEXT, BINARY = 1, 2
+
+
+class BinaryEvent:
+    """One Socket.IO event whose payload is ``{**meta, "data": <bytes>}``, encoded once; each
+    client's copy differs only in its acknowledgement id. The bytes themselves are not copied."""
+
+    def __init__(self, namespace: str, event: str, meta: dict, data: bytes):
+        text, attachment = sio_packet.Packet(sio_packet.EVENT, namespace=namespace,
+                                             data=[event, {**meta, "data": data}]).encode()
+        body = text.index("[")  # "51-/ns," [ack id] '["event",{...}]'
+        self._head, self._body = ("4" + text[:body]).encode(), text[body:].encode()  # "4": engine.io message
+        self.binary = [frame_header(BINARY, len(attachment)), attachment]
+
+    def frames(self, ack_id: int) -> list:
+        """The buffers to send, in order: the text frame with ``ack_id``, then the attachment."""
+        text = b"%s%d%s" % (self._head, ack_id, self._body)
+        return [frame_header(TEXT, len(text)) + text, *self.binary]
+
+
+class _DirectAcks:
+    """Takes the acknowledgements of one client namespace's direct writes out of its input."""
+
+    def __init__(self, manager, sid: str):
+        self.manager, self.sid = manager, sid
+        self.ids: set[int] = set()  # issued for direct writes, not yet acknowledged
+
+    def __call__(self, rest: bytes) -> bool:  # rest: b"<id>[...]"
+        digits = rest[:rest.find(b"[")]
+        if not digits.isdigit() or int(digits) not in self.ids:
+            return False  # not ours: python-socketio handles it
+        self.forget(int(digits))
+        return True
+
+    def forget(self, ack_id: int, *, call: bool = True) -> None:
+        self.ids.discard(ack_id)
+        callback = self.manager.callbacks.get(self.sid, {}).pop(ack_id, None)
+        if callback is not None and call:
+            callback()
+
+
+class Channel:
+    """One client of one namespace, reached directly."""
+
+    def __init__(self, manager, sid: str, namespace: str, sock: GuardedSocket):
+        self._manager, self.sid, self.sock = manager, sid, sock
+        prefix = f"43{namespace}," if namespace != "/" else "43"  # engine.io message, socket.io ACK
+        self._acks = sock.ack_handler(prefix.encode(), lambda: _DirectAcks(manager, sid))
+
+    @property
+    def closed(self) -> bool:
+        return self.sock.closed
+
+    def busy(self) -> bool:
+        return self.sock.busy()
+
+    def send(self, event: BinaryEvent, callback) -> int | None:
+        """Write ``event`` now, ``callback()`` to run on the client's acknowledgement; its
+        acknowledgement id, or None if the socket is busy or closed (then nothing was sent)."""
+        ack_id = self._manager._generate_ack_id(self.sid, callback)
+        self._acks.ids.add(ack_id)
+        try:
+            sent = self.sock.send_nowait(event.frames(ack_id))
+        except OSError:
+            sent = False
+        if not sent:
+            self._acks.forget(ack_id, call=False)
+            return None
+        return ack_id
+
+    def forget(self, ack_id: int) -> None:
+        """Stop waiting for this acknowledgement (it was lost, or the client never sends it)."""
+        self._acks.forget(ack_id, call=False)
+
+    def flush(self) -> bool:
+        try:
+            return self.sock.flush_nowait()
+        except OSError:
+            return False
+
+
+class DirectEmitter:
+    """The direct channels of one Flask-SocketIO server."""
+
+    def __init__(self, socketio):
+        self._sockets: dict[str, GuardedSocket] = {}  # engine.io sid -> its WebSocket's TCP socket
+        self._server = socketio.server
+        eio = self._server.eio
+        self.enabled = eio.async_mode == "threading"
+        if self.enabled:  # engine.io has no public hook for its WebSocket class
+            eio._async = {**eio._async, "websocket": self._websocket_class()}
+
+    def _websocket_class(self):
+        sockets = self._sockets
+
+        class RegisteringWebSocket(SimpleWebSocketWSGI):
+            """Registers each connection's socket under its engine.io sid while it lives."""
+
+            def __call__(self, environ, start_response):
+                sock = environ.get("werkzeug.socket")
+                eio_sid = getattr(getattr(self.app, "__self__", None), "sid", None)  # Socket._websocket_handler
+                if sock is None or eio_sid is None:
+                    return super().__call__(environ, start_response)
+                guarded = GuardedSocket(sock)
+                sockets[eio_sid] = guarded
+                # no permessage-deflate: the big messages are JPEG frames, which do not compress
+                environ = {k: v for k, v in environ.items() if k != "HTTP_SEC_WEBSOCKET_EXTENSIONS"}
+                try:
+                    return super().__call__({**environ, "werkzeug.socket": guarded}, start_response)
+                finally:
+                    if sockets.get(eio_sid) is guarded:
+                        del sockets[eio_sid]
+                    guarded.closed = True
+
+        return RegisteringWebSocket
+
+    def channel(self, namespace: str, sid: str) -> Channel | None:
+        """The direct channel to client ``sid`` of ``namespace``, if it is connected to this
+        process over an upgraded WebSocket; otherwise None (emit as usual)."""
+        eio_sid = self._server.manager.eio_sid_from_sid(sid, namespace)
+        sock = self._sockets.get(eio_sid) if eio_sid else None
+        eio_socket = self._server.eio.sockets.get(eio_sid) if sock else None
+        if eio_socket is None or not eio_socket.upgraded or eio_socket.upgrading:
+            return None
+        return Channel(self._server.manager, sid, namespace, sock)

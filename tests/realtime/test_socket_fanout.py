@@ -1,0 +1,158 @@
+"""Socket.IO camera frames through a real Werkzeug server, where one writer per camera writes
+each frame, encoded once, straight to every watcher's WebSocket: original bytes, the newest
+frame per watcher after its acknowledgement, watchers that never acknowledge or barely read
+delay nobody, and a partly sent frame never interleaves with the connection's other messages."""
+
+from __future__ import annotations
+
+import json
+import socket
+import sys
+import threading
+import time
+
+import pytest
+import socketio
+import websocket
+from helpers import wait_for
+from werkzeug.serving import make_server
+
+from dashboard.cms.loader import MODULE_ROOT
+
+ROBOT = "testbot"
+CAMERA = f"{ROBOT}/front"
+
+
+@pytest.fixture
+def served(robot_app):
+    """robot_app behind a real threaded Werkzeug server on loopback."""
+    server = make_server("127.0.0.1", 0, robot_app, threaded=True)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    robot_app.url = f"http://127.0.0.1:{server.server_port}"
+    yield robot_app
+    server.shutdown()
+    thread.join(5)
+
+
+class Watcher:
+    """A python-socketio client that records every frame and acknowledges it unless told not to."""
+
+    def __init__(self, app, ack: bool = True):
+        self.frames: list[dict] = []
+        self.release = threading.Event()
+        self.client = socketio.Client(reconnection=False)
+
+        @self.client.on("frame", namespace="/camera")
+        def on_frame(msg):
+            self.frames.append({**msg, "received": time.time()})
+            if not ack:
+                self.release.wait(10)  # the viewer's code never finishes: no acknowledgement
+            return True
+
+        self.client.connect(app.url, namespaces=["/camera"], transports=["websocket"],
+                            auth={"token": app.tokens["viewer"]}, wait_timeout=10)
+        reply = self.client.call("watch", {"camera": CAMERA}, namespace="/camera", timeout=10)
+        assert reply["ok"], reply
+
+    def close(self):
+        self.release.set()
+        self.client.disconnect()
+
+
+class SlowReader:
+    """A hand-driven Engine.IO/Socket.IO client on a tiny receive buffer that reads slowly,
+    so the server's writes of each 28 KB frame are only partly taken by the kernel."""
+
+    def __init__(self, app):
+        ws_url = app.url.replace("http://", "ws://") + "/socket.io/?EIO=4&transport=websocket"
+        self.ws = websocket.create_connection(ws_url, timeout=10,
+                                              sockopt=[(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)])
+        opened = self.ws.recv()
+        assert opened.startswith("0{")  # engine.io open
+        self.eio_sid = json.loads(opened[1:])["sid"]
+        self.ws.send("40/camera," + json.dumps({"token": app.tokens["viewer"]}))
+        assert self.recv_text().startswith("40/camera,{")
+        self.ws.send('42/camera,1["watch",' + json.dumps({"camera": CAMERA}) + "]")
+
+    def recv_text(self) -> str:
+        while True:
+            msg = self.ws.recv()
+            if isinstance(msg, str) and msg != "2":
+                return msg
+            if msg == "2":
+                self.ws.send("3")  # engine.io ping -> pong
+
+    def close(self):
+        self.ws.close()
+
+
+def fanout_watchers(app) -> int:
+    """Watchers the camera's writer serves (the package is loaded afresh for each app)."""
+    socket_fanout = sys.modules[f"{MODULE_ROOT}.camera.socket_fanout"]
+    return sum(len(f.watchers) for f in socket_fanout._fanouts.values() if f.link is app.link)
+
+
+def test_direct_frames_reach_every_watcher_and_silent_ones_delay_nobody(served):
+    st = served.extensions["robot_dashboard"]
+    silent = Watcher(served, ack=False)  # reads, never acknowledges
+    watchers = [Watcher(served) for _ in range(3)]
+    for w in [silent, *watchers]:
+        assert st.direct.channel("/camera", w.client.get_sid("/camera")) is not None  # served directly
+    assert wait_for(lambda: fanout_watchers(served) == 4, 5)
+    time.sleep(2.0)
+    counts = [len(w.frames) for w in watchers]
+    for w in watchers:
+        assert len(w.frames) >= 45, counts  # about 30 fps each over 2 s
+        seqs = [f["seq"] for f in w.frames]
+        assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)  # newest only, never twice
+        assert all(f["camera"] == CAMERA and isinstance(f["clock_offset"], float) for f in w.frames)
+    by_seq = {}
+    for w in watchers:
+        for f in w.frames:
+            assert f["data"][:2] == b"\xff\xd8" and f["data"][-2:] == b"\xff\xd9"  # the camera's own JPEG
+            assert by_seq.setdefault(f["seq"], f["data"]) == f["data"]
+    # the silent watcher got its first frame, then one more only when its acknowledgement timed out
+    assert 1 <= len(silent.frames) <= 2, len(silent.frames)
+    for w in [silent, *watchers]:
+        w.close()
+    assert wait_for(lambda: fanout_watchers(served) == 0, 5)  # disconnected watchers are dropped
+
+
+def test_a_partly_sent_frame_never_interleaves_with_other_messages(served):
+    slow = SlowReader(served)
+    fast = Watcher(served)
+    # a weak link: the kernel takes only part of each 28 KB frame at once (8 KB of send buffer)
+    sock = served.extensions["robot_dashboard"].direct._sockets[slow.eio_sid]
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+    frames, acks, ack_id, replies = 0, 0, None, []
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        msg = slow.ws.recv()
+        if msg == "2":
+            slow.ws.send("3")
+            continue
+        if isinstance(msg, str):
+            if msg.startswith("451-/camera,"):  # a frame event; its attachment comes next
+                head = msg[len("451-/camera,"):]
+                ack_id = int(head[:head.index("[")])
+                meta = json.loads(head[head.index("["):])[1]
+                assert meta["data"] == {"_placeholder": True, "num": 0}
+                continue
+            replies.append(msg)  # the reply to an event, sent by the connection's own writer
+            continue
+        assert ack_id is not None, "an attachment without its event"
+        assert msg[:2] == b"\xff\xd8" and msg[-2:] == b"\xff\xd9"
+        frames += 1
+        slow.ws.send(f"43/camera,{ack_id}[true]")
+        acks, ack_id = acks + 1, None
+        time.sleep(0.03)  # the next frame is written while this reader is not reading: only partly
+        # ask for a reply meanwhile: the connection's writer must finish the frame first
+        slow.ws.send(f'42/camera,{100 + frames}["watch",' + json.dumps({"camera": CAMERA}) + "]")
+        time.sleep(0.02)
+    assert frames >= 10, frames  # about 15 fps: a frame per 50 ms pause plus the transfer
+    assert any(r.startswith("43/camera,1") for r in replies)
+    assert sum(r.startswith("43/camera,1") and '"ok":true' in r for r in replies) >= frames - 1
+    assert len(fast.frames) >= 60, len(fast.frames)  # the other watcher kept its 30 fps
+    slow.close()
+    fast.close()
