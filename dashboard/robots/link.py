@@ -245,15 +245,16 @@ class RobotLink:
         self.description = welcome.robot
         self.online = True
         self.last_error = None
-        for stream in self._subs:
+        for stream in list(self._subs):  # other threads subscribe meanwhile
             self._send(Subscribe(stream=stream))
         log.info("robot %s online at %s", self.name, self.address)
         self.on_change(self)
 
     def _read_one(self, timeout: float):
-        self._sock.settimeout(timeout)
+        sock = self._socket()
+        sock.settimeout(timeout)
         while True:
-            data = self._sock.recv(65536)
+            data = sock.recv(65536)
             if not data:
                 raise LinkError("the agent closed the connection")
             bodies = self._reader.feed(data)
@@ -262,7 +263,8 @@ class RobotLink:
                 return decode_body(bodies[0])
 
     def _serve(self) -> None:
-        self._sock.settimeout(0.25)
+        sock = self._socket()
+        sock.settimeout(0.25)
         for body in self._leftover:
             self._dispatch(decode_body(body))
         next_ping = 0.0
@@ -272,7 +274,7 @@ class RobotLink:
                 self._send(Ping(id=next(self._ids), sent=time.time()))
                 next_ping = now + PING_PERIOD
             try:
-                data = self._sock.recv(262144)
+                data = sock.recv(262144)
             except socket.timeout:
                 continue
             if not data:
@@ -323,6 +325,12 @@ class RobotLink:
                     log.exception("event listener failed")
         elif isinstance(msg, Error):
             log.warning("agent %s reports %s: %s", self.name, msg.code, msg.message)
+
+    def _socket(self) -> socket.socket:
+        sock = self._sock  # stop() may clear it from another thread
+        if sock is None:
+            raise LinkError(f"robot {self.name}: the link was closed")
+        return sock
 
     def _send(self, msg) -> None:
         sock = self._sock

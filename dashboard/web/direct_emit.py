@@ -15,28 +15,36 @@ clients on HTTP long-polling, ``channel()`` returns None and callers emit as usu
 
 from __future__ import annotations
 
+import logging
+import select
 import socket
 import threading
+import time
 
 from engineio.async_drivers._websocket_wsgi import SimpleWebSocketWSGI
 from socketio import packet as sio_packet
 
 RECV_BYTES = 65536
+log = logging.getLogger("dashboard.realtime")
 
 
 class GuardedSocket:
     """A WebSocket's TCP socket, as simple-websocket uses it, shared with direct writes.
 
-    Reading, it also takes out the client's acknowledgements of direct writes, so that those
-    (one per camera frame) cost no parsing by wsproto, engine.io and python-socketio and no
-    wake-up of the connection's handler thread; every other frame passes through unchanged."""
+    Its input is read by the emitter's one reader thread (``read_some``), which also takes out
+    the client's acknowledgements of direct writes: those (one per camera frame per viewer) then
+    cost no thread wake-up and no parsing by wsproto, engine.io and python-socketio. Every other
+    frame is handed, byte for byte, to simple-websocket's thread waiting in ``recv``."""
 
-    def __init__(self, sock: socket.socket):
+    def __init__(self, sock: socket.socket, on_close=None):
         self._sock = sock
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # writes
         self._pending: memoryview | None = None  # the rest of a direct write the socket did not take
         self.closed = False
         self._acks = AckFilter()
+        self._input = threading.Condition()  # reads: the filter's output, end of input
+        self._eof: OSError | bool = False
+        self._on_close = on_close
 
     # -- what simple-websocket calls ---------------------------------------------------------------
     def send(self, data) -> int:
@@ -48,12 +56,37 @@ class GuardedSocket:
         return len(data)
 
     def recv(self, n: int) -> bytes:
-        while not self._acks.ready:
-            data = self._sock.recv(RECV_BYTES)
-            if not data:
-                return self._acks.take(n) if self._acks.ready else b""
+        with self._input:
+            while not self._acks.ready and not self._eof:
+                self._input.wait()
+            if self._acks.ready:
+                return self._acks.take(n)
+            if isinstance(self._eof, OSError):
+                raise self._eof
+            return b""
+
+    def end_input(self) -> None:
+        with self._input:
+            self._eof = self._eof or True
+            self._input.notify_all()
+
+    def read_some(self) -> bool:
+        """From the reader thread, when the socket is readable; False at the end of input."""
+        try:
+            data = self._sock.recv(RECV_BYTES, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return True
+        except OSError as exc:
+            data = exc
+        with self._input:
+            if not isinstance(data, bytes) or not data:
+                self._eof = data if isinstance(data, OSError) else True
+                self._input.notify_all()
+                return False
             self._acks.feed(data)
-        return self._acks.take(n)
+            if self._acks.ready:
+                self._input.notify_all()
+        return True
 
     def ack_handler(self, prefix: bytes, make):
         """The handler of client text messages that start with ``prefix`` (b"43/camera,": an
@@ -64,6 +97,9 @@ class GuardedSocket:
 
     def close(self) -> None:
         self.closed = True
+        if self._on_close is not None:
+            self._on_close(self)  # the reader lets go of the fd before it is closed (and reused)
+        self.end_input()
         try:
             self._sock.shutdown(socket.SHUT_RDWR)  # wakes a writer blocked in sendall
         except OSError:
@@ -173,7 +209,7 @@ class AckFilter:
             self._through = head + length
 
     def _take(self, message: bytes) -> bool:
-        for prefix, handler in self.handlers.items():
+        for prefix, handler in tuple(self.handlers.items()):  # a channel may add one meanwhile
             if message.startswith(prefix):
                 return handler(message[len(prefix):])
         return False
@@ -275,11 +311,73 @@ class Channel:
             return False
 
 
+class _Reader:
+    """One thread that reads every registered WebSocket's input (epoll), instead of one
+    blocked thread per connection; it runs while there are sockets."""
+
+    IDLE_S = 5.0
+
+    def __init__(self):
+        self._epoll = select.epoll()
+        self._socks: dict[int, GuardedSocket] = {}
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+
+    def add(self, sock: GuardedSocket) -> None:
+        fd = sock.fileno()
+        with self._lock:
+            self._socks[fd] = sock
+            self._epoll.register(fd, select.EPOLLIN)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="websocket-reader", daemon=True)
+                self._thread.start()
+
+    def remove(self, sock: GuardedSocket) -> None:
+        with self._lock:
+            for fd, known in list(self._socks.items()):
+                if known is sock:
+                    del self._socks[fd]
+                    try:
+                        self._epoll.unregister(fd)
+                    except (OSError, ValueError):
+                        pass
+
+    def _run(self) -> None:
+        idle_since = None
+        while True:
+            try:
+                events = self._epoll.poll(1.0)
+            except InterruptedError:
+                continue
+            for fd, _ in events:
+                with self._lock:
+                    sock = self._socks.get(fd)
+                if sock is None:
+                    continue
+                try:
+                    more = sock.read_some()
+                except Exception:  # one connection's problem must not end every connection's input
+                    log.exception("reading a WebSocket failed; closing it")
+                    sock.end_input()
+                    more = False
+                if not more:
+                    self.remove(sock)  # end of input: simple-websocket's thread closes it
+            with self._lock:
+                if self._socks:
+                    idle_since = None
+                elif idle_since is None:
+                    idle_since = time.monotonic()
+                elif time.monotonic() - idle_since > self.IDLE_S:
+                    self._thread = None  # started again by the next connection
+                    return
+
+
 class DirectEmitter:
     """The direct channels of one Flask-SocketIO server."""
 
     def __init__(self, socketio):
         self._sockets: dict[str, GuardedSocket] = {}  # engine.io sid -> its WebSocket's TCP socket
+        self._reader = _Reader()
         self._server = socketio.server
         eio = self._server.eio
         self.enabled = eio.async_mode == "threading"
@@ -287,7 +385,7 @@ class DirectEmitter:
             eio._async = {**eio._async, "websocket": self._websocket_class()}
 
     def _websocket_class(self):
-        sockets = self._sockets
+        sockets, reader = self._sockets, self._reader
 
         class RegisteringWebSocket(SimpleWebSocketWSGI):
             """Registers each connection's socket under its engine.io sid while it lives."""
@@ -297,8 +395,9 @@ class DirectEmitter:
                 eio_sid = getattr(getattr(self.app, "__self__", None), "sid", None)  # Socket._websocket_handler
                 if sock is None or eio_sid is None:
                     return super().__call__(environ, start_response)
-                guarded = GuardedSocket(sock)
+                guarded = GuardedSocket(sock, on_close=reader.remove)
                 sockets[eio_sid] = guarded
+                reader.add(guarded)
                 # no permessage-deflate: the big messages are JPEG frames, which do not compress
                 environ = {k: v for k, v in environ.items() if k != "HTTP_SEC_WEBSOCKET_EXTENSIONS"}
                 try:
@@ -306,6 +405,8 @@ class DirectEmitter:
                 finally:
                     if sockets.get(eio_sid) is guarded:
                         del sockets[eio_sid]
+                    reader.remove(guarded)  # before Werkzeug closes the socket
+                    guarded.end_input()  # simple-websocket's thread, if still reading, ends
                     guarded.closed = True
 
         return RegisteringWebSocket

@@ -16,7 +16,7 @@ from . import checks, illumination
 from .health import dashboard_health, robot_health
 
 HISTORY_POINTS = 600  # ten minutes at one point per second
-TICK_S = 0.05
+TICK_S = 0.5  # at most this long between looks (app gone, robots unlinked)
 UNWATCHED_STOP_S = 60.0  # a dashboard without robots stops watching this long after the last look
 
 
@@ -147,7 +147,8 @@ class Monitor:
     # -- the thread -----------------------------------------------------------------------
     def _run(self, app_ref) -> None:
         next_sample = next_point = next_check = 0.0
-        while not self._stop.wait(TICK_S):
+        # sleep until the next task is due (at most TICK_S): no idle wake-ups on a small robot
+        while not self._stop.wait(min(max(min(next_sample, next_point, next_check) - time.monotonic(), 0.01), TICK_S)):
             app = app_ref()
             if app is None:  # the app is gone (tests make many): so is the monitor
                 return

@@ -42,8 +42,10 @@ def test_camera_views_show_frames_that_change(stack, new_page):
     mjpeg = w.page.locator(f'section[data-camera="{ROBOT}/front"] img.camera-mjpeg')
     # polled from here: the page's CSP forbids eval, which JS-predicate waiting may need
     assert wait_for(lambda: mjpeg.evaluate("el => el.naturalWidth") == 640, 10, 0.1)
-    shots = [mjpeg.screenshot() for _ in range(2) if not w.page.wait_for_timeout(300)]
-    assert shots[0] != shots[1]  # the <img> is a live stream, not a still
+    shots = [mjpeg.screenshot() for _ in range(4) if not w.page.wait_for_timeout(300)]
+    # the <img> is a live stream, not a still (the sim's sensor noise repeats every 8 frames,
+    # so two shots alone can match by chance)
+    assert len(set(shots)) > 1
     assert w.errors == []
 
 
