@@ -5,7 +5,7 @@ MJPEG and over Socket.IO, and in the same run the foxglove-sdk WebSocket server 
 same frames. Plus two slow-viewer cases beside 10 normal viewers. Loopback only, bounded in
 count and time. Needs: pip install -e '.[bench]'.
 
-    python bench/camera_fanout.py --viewers 1,10,50,200 --seconds 8 --out bench/out/fanout.json
+    python bench/camera_fanout.py --viewers 1,10,50,200 --seconds 6 --slow --repeat 3
 """
 
 from __future__ import annotations
@@ -150,6 +150,15 @@ async def mjpeg_viewer(viewer: Viewer, port: int, token: str, stop: asyncio.Even
         writer.close()
 
 
+async def messages(ws, stop: asyncio.Event):
+    """A WebSocket's messages until ``stop`` is set."""
+    while not stop.is_set():
+        try:
+            yield await asyncio.wait_for(ws.recv(), 0.5)
+        except asyncio.TimeoutError:
+            continue
+
+
 async def socketio_viewer(viewer: Viewer, port: int, token: str, stop: asyncio.Event, consume_s: float = 0.0):
     """A Socket.IO client as lean as the foxglove one (the `websockets` library, the protocol by
     hand: Engine.IO 4 / Socket.IO 5 text packets): it acknowledges each frame as the browser's
@@ -163,11 +172,7 @@ async def socketio_viewer(viewer: Viewer, port: int, token: str, stop: asyncio.E
         await ws.send('42/camera,1["watch",' + json.dumps({"camera": f"{ROBOT}/front"}) + "]")
         head = "451-/camera,"
         ack, stamp = None, None
-        while not stop.is_set():
-            try:
-                msg = await asyncio.wait_for(ws.recv(), 0.5)
-            except asyncio.TimeoutError:
-                continue
+        async for msg in messages(ws, stop):
             if isinstance(msg, str):
                 if msg == "2":
                     await ws.send("3")  # engine.io ping -> pong
@@ -192,11 +197,7 @@ async def foxglove_viewer(viewer: Viewer, port: int, stop: asyncio.Event):
     async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
                                   max_size=2**24) as ws:
         subscribed = False
-        while not stop.is_set():
-            try:
-                msg = await asyncio.wait_for(ws.recv(), 0.5)
-            except asyncio.TimeoutError:
-                continue
+        async for msg in messages(ws, stop):
             if isinstance(msg, str):
                 data = json.loads(msg)
                 if data.get("op") == "advertise" and not subscribed:
@@ -306,27 +307,29 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=8)
     ap.add_argument("--transports", default="mjpeg,socketio,foxglove")
     ap.add_argument("--slow", action="store_true", help="also run the two slow-viewer cases")
+    ap.add_argument("--repeat", type=int, default=1, help="run the whole matrix this many times (median, spread)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "out" / "camera_fanout.json")
     args = ap.parse_args()
     counts = [int(x) for x in args.viewers.split(",")]
-    if max(counts) > MAX_VIEWERS or args.seconds > MAX_SECONDS:
-        sys.exit(f"bounded: at most {MAX_VIEWERS} viewers and {MAX_SECONDS} s per case")
+    if max(counts) > MAX_VIEWERS or args.seconds > MAX_SECONDS or not 1 <= args.repeat <= 5:
+        sys.exit(f"bounded: at most {MAX_VIEWERS} viewers, {MAX_SECONDS} s per case and 5 repeats")
     results = []
     with tempfile.TemporaryDirectory(prefix="fanout-") as tmp:
         stack, fox = None, None
         try:
             stack = Stack(Path(tmp))
             fox = FoxglovePeer(stack) if "foxglove" in args.transports else None
-            for n in counts:
-                for kind in args.transports.split(","):
-                    r = asyncio.run(run_case(kind, n, args.seconds, stack, fox))
-                    print(json.dumps(r), flush=True)
-                    results.append(r)
-            if args.slow:
-                for kind, slow in (("socketio", "socketio-10fps"), ("mjpeg", "mjpeg-3mbit")):
-                    r = asyncio.run(run_case(kind, 10, args.seconds, stack, fox, slow=slow))
-                    print(json.dumps(r), flush=True)
-                    results.append(r)
+            for run in range(args.repeat):  # whole matrices in turn: drift affects every transport alike
+                for n in counts:
+                    for kind in args.transports.split(","):
+                        r = {"run": run, **asyncio.run(run_case(kind, n, args.seconds, stack, fox))}
+                        print(json.dumps(r), flush=True)
+                        results.append(r)
+                if args.slow:
+                    for kind, slow in (("socketio", "socketio-10fps"), ("mjpeg", "mjpeg-3mbit")):
+                        r = {"run": run, **asyncio.run(run_case(kind, 10, args.seconds, stack, fox, slow=slow))}
+                        print(json.dumps(r), flush=True)
+                        results.append(r)
         finally:
             if fox:
                 fox.stop()
@@ -335,8 +338,37 @@ def main() -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": platform.platform(),
             "cpus": os.cpu_count(), "python": platform.python_version(), "command": " ".join(sys.argv)}
-    args.out.write_text(json.dumps({"meta": meta, "results": results}, indent=2))
+    summary = summarize(results)
+    for row in summary:
+        print(json.dumps(row), flush=True)
+    args.out.write_text(json.dumps({"meta": meta, "summary": summary, "results": results}, indent=2))
     return 0
+
+
+def summarize(results: list[dict]) -> list[dict]:
+    """Per case: the median of each measure over the runs, with its [min, max], and the ratios
+    to foxglove-sdk's medians at the same viewer count."""
+    cases: dict[tuple, list[dict]] = {}
+    for r in results:
+        cases.setdefault((r["transport"], r["viewers"], r.get("slow")), []).append(r)
+    rows = []
+    for (kind, n, slow), runs in cases.items():
+        row = {"transport": kind, "viewers": n, "slow": slow, "runs": len(runs),
+               "served_min": min(r["connected_and_served"] for r in runs)}
+        for key in ("age_p50_ms", "age_p99_ms", "fps_per_viewer_median", "server_cpu_us_per_frame",
+                    "slow_fps", "slow_age_p50_ms", "slow_age_max_ms"):
+            values = [r[key] for r in runs if r.get(key) is not None]
+            if values:
+                row[key] = round(statistics.median(values), 2)
+                row[key + "_spread"] = [min(values), max(values)]
+        rows.append(row)
+    fox = {r["viewers"]: r for r in rows if r["transport"] == "foxglove" and not r["slow"]}
+    for row in rows:
+        peer = fox.get(row["viewers"])
+        if peer and row["transport"] != "foxglove" and not row["slow"]:
+            row["p99_vs_foxglove"] = round(row["age_p99_ms"] / peer["age_p99_ms"], 2)
+            row["cpu_vs_foxglove"] = round(row["server_cpu_us_per_frame"] / peer["server_cpu_us_per_frame"], 2)
+    return rows
 
 
 if __name__ == "__main__":

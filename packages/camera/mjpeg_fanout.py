@@ -75,7 +75,8 @@ class Fanout:
 
     def _on_frame(self, _data) -> None:
         self._pacer.arrived(time.monotonic())
-        self._wake()
+        if self.viewers:  # nobody watching: nothing to do (the part is built when someone is)
+            self._wake()
 
     def _wake(self) -> None:
         try:
@@ -130,7 +131,7 @@ class Fanout:
                     self._drop(v)
                 elif v.sock not in self._selector.get_map():
                     self._watch(v, selectors.EVENT_READ)  # a closed viewer reads as EOF
-            newest = self._newest_part()
+            newest = self._newest_part() if viewers else None
             # someone still needs the newest frame (bytes in flight, a rate cap): look again soon;
             # otherwise sleep until a new frame or a new viewer wakes us
             waiting = newest is not None and any(v.sent_seq != newest[0] for v in viewers)
@@ -156,7 +157,7 @@ class Fanout:
                     self._send(viewer, viewer.pending)
                     if viewer.pending is None:
                         self._watch(viewer, selectors.EVENT_READ)
-            newest = self._newest_part()
+            newest = self._newest_part() if self.viewers else None
             if newest is None:
                 continue
             seq, part = newest

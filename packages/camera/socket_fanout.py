@@ -60,7 +60,8 @@ class SocketFanout:
 
     def _on_frame(self, _data) -> None:
         self._pacer.arrived(time.monotonic())
-        self._wakeup.set()
+        if self.watchers:  # nobody watching: nothing to encode
+            self._wakeup.set()
 
     def _acknowledged(self, watcher: Watcher) -> None:
         watcher.ready = True
@@ -103,10 +104,10 @@ class SocketFanout:
             if app is None:
                 return
             owed = False
-            newest = self._newest_event()
-            now = time.monotonic()
             with self._lock:
                 watchers = list(self.watchers)
+            newest = self._newest_event() if watchers else None
+            now = time.monotonic()
             for w in watchers:
                 if w.stop.is_set() or w.channel.closed or not self._still_allowed(app, w, now):
                     w.stop.set()  # logged out, revoked or expired: the stream ends
