@@ -72,13 +72,15 @@ class GuardedSocket:
 
     def read_some(self) -> bool:
         """From the reader thread, when the socket is readable; False at the end of input."""
-        try:
-            data = self._sock.recv(RECV_BYTES, socket.MSG_DONTWAIT)
-        except BlockingIOError:
-            return True
-        except OSError as exc:
-            data = exc
-        with self._input:
+        with self._input:  # close() takes it too: never a recv on a closed, maybe reused, fd
+            if self.closed:
+                return False
+            try:
+                data = self._sock.recv(RECV_BYTES, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return True
+            except OSError as exc:
+                data = exc
             if not isinstance(data, bytes) or not data:
                 self._eof = data if isinstance(data, OSError) else True
                 self._input.notify_all()
@@ -95,16 +97,23 @@ class GuardedSocket:
             self._acks.handlers[prefix] = make()
         return self._acks.handlers[prefix]
 
-    def close(self) -> None:
-        self.closed = True
+    def detach(self) -> None:
+        """No more reads or direct writes (a read in progress ends first), and the reader lets
+        go of the fd: before the socket is closed, and its fd number reused."""
+        with self._input:
+            self.closed = True
+            self._eof = self._eof or True
+            self._input.notify_all()  # simple-websocket's thread, if still reading, ends
         if self._on_close is not None:
-            self._on_close(self)  # the reader lets go of the fd before it is closed (and reused)
-        self.end_input()
+            self._on_close(self)
+
+    def close(self) -> None:
+        self.detach()
         try:
             self._sock.shutdown(socket.SHUT_RDWR)  # wakes a writer blocked in sendall
         except OSError:
             pass
-        with self._lock:  # no direct write runs, or starts, on a closed (maybe reused) fd
+        with self._input, self._lock:  # no read or direct write runs, or starts, on a closed (maybe reused) fd
             self._sock.close()
 
     def __getattr__(self, name):  # fileno, getsockname, settimeout...
@@ -405,9 +414,7 @@ class DirectEmitter:
                 finally:
                     if sockets.get(eio_sid) is guarded:
                         del sockets[eio_sid]
-                    reader.remove(guarded)  # before Werkzeug closes the socket
-                    guarded.end_input()  # simple-websocket's thread, if still reading, ends
-                    guarded.closed = True
+                    guarded.detach()  # before Werkzeug closes the socket
 
         return RegisteringWebSocket
 
