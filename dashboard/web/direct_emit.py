@@ -4,8 +4,9 @@ clients at a high rate (camera frames).
 python-socketio encodes every emit for each client, queues it, and writes it from that
 client's own writer thread, and each acknowledgement wakes two threads and three parsers:
 about 0.4 ms of CPU per frame per viewer here. A ``BinaryEvent`` is encoded once; a fan-out
-thread writes it to every ready client with one non-blocking ``sendmsg``, and the client's
-acknowledgements of it are taken out of the input stream before wsproto sees them. The
+thread writes it to every ready client with one non-blocking ``sendmsg``. One epoll thread
+reads every WebSocket's input and takes the acknowledgements of direct writes out of it before
+wsproto sees them (no thread wakes per acknowledgement). The
 connection's own writes (engine.io pings, other events, replies) share a lock with direct writes
 and first finish a partly sent one, so frames never interleave with other messages.
 permessage-deflate is not negotiated: the big messages are JPEGs.
