@@ -49,7 +49,7 @@ def support_snapshot() -> dict:
 
 
 __all__ = [
-    "AccessDenied", "ApiBlueprint", "BinaryEvent", "Channel", "ApiError", "ApiModel", "Migration", "Package", "PackageError",
+    "AccessDenied", "ApiBlueprint", "ApiError", "ApiModel", "BinaryEvent", "Channel", "Migration", "Package", "PackageError",
     "PackageNamespace", "allow_framing_from", "audit", "check", "current_principal", "direct_channel", "hookimpl", "not_found", "public",
     "require", "require_dynamic", "same_origin_only", "socket_principal", "still_valid",
     "support_snapshot",

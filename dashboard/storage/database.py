@@ -17,6 +17,8 @@ class Database:
         self.url = url
         self.is_sqlite = make_url(url).get_backend_name() == "sqlite"
         self.engine = create_engine(url, pool_pre_ping=not self.is_sqlite)
+        database = make_url(url).database if self.is_sqlite else None
+        self._marker_file = database if database and database != ":memory:" else None  # for change_marker
         self._marker_conn: sqlite3.Connection | None = None
         self._marker_lock = threading.Lock()
         if self.is_sqlite:
@@ -43,12 +45,11 @@ class Database:
         """A number that changes whenever any connection, in any process, commits to the
         database (SQLite's ``data_version``): lets hot paths reuse what they read until
         something changed. None when unknown (not a SQLite file): do not cache then."""
-        database = make_url(self.url).database if self.is_sqlite else None
-        if not database or database == ":memory:":
+        if self._marker_file is None:
             return None
         with self._marker_lock:
             if self._marker_conn is None:
-                self._marker_conn = sqlite3.connect(database, check_same_thread=False)
+                self._marker_conn = sqlite3.connect(self._marker_file, check_same_thread=False)
             return self._marker_conn.execute("PRAGMA data_version").fetchone()[0]
 
     def dispose(self) -> None:

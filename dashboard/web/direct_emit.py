@@ -39,6 +39,7 @@ class GuardedSocket:
 
     def __init__(self, sock: socket.socket, on_close=None):
         self._sock = sock
+        self.fd = sock.fileno()  # kept: after close() fileno() is -1
         self._lock = threading.Lock()  # writes
         self._pending: memoryview | None = None  # the rest of a direct write the socket did not take
         self.closed = False
@@ -65,11 +66,6 @@ class GuardedSocket:
             if isinstance(self._eof, OSError):
                 raise self._eof
             return b""
-
-    def end_input(self) -> None:
-        with self._input:
-            self._eof = self._eof or True
-            self._input.notify_all()
 
     def read_some(self) -> bool:
         """From the reader thread, when the socket is readable; False at the end of input."""
@@ -185,11 +181,6 @@ class AckFilter:
         return chunk
 
     def feed(self, data: bytes) -> None:
-        n = len(data) - 6
-        if 0 <= n <= self.MAX_ACK and data[0] == 0x81 and data[1] == 0x80 | n and not self._buf \
-                and not self._through and self.handlers:  # the usual read: exactly one short masked text frame
-            if self._take(_unmask(data[2:6], data[6:])):
-                return
         buf = self._buf
         buf += data
         while buf:
@@ -269,9 +260,10 @@ class _DirectAcks:
 
     def __call__(self, rest: bytes) -> bool:  # rest: b"<id>[...]"
         digits = rest[:rest.find(b"[")]
-        if not digits.isdigit() or int(digits) not in self.ids:
+        ack_id = int(digits) if digits.isdigit() else None
+        if ack_id not in self.ids:
             return False  # not ours: python-socketio handles it
-        self.forget(int(digits))
+        self.forget(ack_id)
         return True
 
     def forget(self, ack_id: int, *, call: bool = True) -> None:
@@ -334,23 +326,21 @@ class _Reader:
         self._thread: threading.Thread | None = None
 
     def add(self, sock: GuardedSocket) -> None:
-        fd = sock.fileno()
         with self._lock:
-            self._socks[fd] = sock
-            self._epoll.register(fd, select.EPOLLIN)
+            self._socks[sock.fd] = sock
+            self._epoll.register(sock.fd, select.EPOLLIN)
             if self._thread is None:
                 self._thread = threading.Thread(target=self._run, name="websocket-reader", daemon=True)
                 self._thread.start()
 
     def remove(self, sock: GuardedSocket) -> None:
         with self._lock:
-            for fd, known in list(self._socks.items()):
-                if known is sock:
-                    del self._socks[fd]
-                    try:
-                        self._epoll.unregister(fd)
-                    except (OSError, ValueError):
-                        pass
+            if self._socks.get(sock.fd) is sock:
+                del self._socks[sock.fd]
+                try:
+                    self._epoll.unregister(sock.fd)
+                except (OSError, ValueError):
+                    pass
 
     def _run(self) -> None:
         idle_since = None
@@ -368,7 +358,7 @@ class _Reader:
                     more = sock.read_some()
                 except Exception:  # one connection's problem must not end every connection's input
                     log.exception("reading a WebSocket failed; closing it")
-                    sock.end_input()
+                    sock.detach()
                     more = False
                 if not more:
                     self.remove(sock)  # end of input: simple-websocket's thread closes it
@@ -390,8 +380,7 @@ class DirectEmitter:
         self._reader = _Reader()
         self._server = socketio.server
         eio = self._server.eio
-        self.enabled = eio.async_mode == "threading"
-        if self.enabled:  # engine.io has no public hook for its WebSocket class
+        if eio.async_mode == "threading":  # engine.io has no public hook for its WebSocket class
             eio._async = {**eio._async, "websocket": self._websocket_class()}
 
     def _websocket_class(self):

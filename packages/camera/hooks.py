@@ -94,7 +94,7 @@ def _serve_by_fanout(package, cam, sock, min_interval: float, principal, permiss
                       "Connection: close\r\n\r\n").encode())
     except OSError:
         return _Handed()
-    writer = mjpeg_fanout.for_camera(cam.link, cam.stream, BOUNDARY, package.log)
+    writer = mjpeg_fanout.for_camera(cam.link, cam.stream, BOUNDARY)
     viewer = mjpeg_fanout.Viewer(sock, min_interval)
     writer.add(viewer)
     try:
@@ -205,7 +205,7 @@ class CameraNamespace(PackageNamespace):
         min_interval = 1.0 / max_fps if max_fps else 0.0
         channel = direct_channel(self.namespace, sid)
         if channel is not None:  # a WebSocket in this process: the camera's one writer serves it
-            writer = socket_fanout.for_camera(current_app._get_current_object(), cam, self.namespace, self.pkg.log)
+            writer = socket_fanout.for_camera(current_app._get_current_object(), cam, self.namespace)
             writer.add(socket_fanout.Watcher(channel, socket_principal(), "camera.view", stop, min_interval))
         else:
             self.socketio.start_background_task(self._send_loop, current_app._get_current_object(), sid, cam, stop,

@@ -52,8 +52,8 @@ def part_bytes(boundary: str, jpeg: bytes, stamp: float) -> bytes:
 
 
 class Fanout:
-    def __init__(self, link, stream: str, boundary: str, log):
-        self.link, self.stream, self.boundary, self.log = link, stream, boundary, log
+    def __init__(self, link, stream: str, boundary: str):
+        self.link, self.stream, self.boundary = link, stream, boundary
         self.viewers: set[Viewer] = set()
         self._lock = threading.Lock()
         self._wake_r, self._wake_w = os.pipe()
@@ -186,9 +186,9 @@ _fanouts: dict[tuple[int, str], Fanout] = {}
 _fanouts_lock = threading.Lock()
 
 
-def for_camera(link, stream: str, boundary: str, log) -> Fanout:
+def for_camera(link, stream: str, boundary: str) -> Fanout:
     key = (id(link), stream)
     with _fanouts_lock:
         if key not in _fanouts:
-            _fanouts[key] = Fanout(link, stream, boundary, log)
+            _fanouts[key] = Fanout(link, stream, boundary)
         return _fanouts[key]

@@ -40,9 +40,9 @@ class Watcher:
 
 
 class SocketFanout:
-    def __init__(self, app, link, stream: str, camera_id: str, namespace: str, log):
+    def __init__(self, app, link, stream: str, camera_id: str, namespace: str):
         self._app = weakref.ref(app)  # the thread ends with the app
-        self.link, self.stream, self.camera_id, self.namespace, self.log = link, stream, camera_id, namespace, log
+        self.link, self.stream, self.camera_id, self.namespace = link, stream, camera_id, namespace
         self.watchers: set[Watcher] = set()
         self._lock = threading.Lock()
         self._wakeup = threading.Event()
@@ -140,9 +140,9 @@ _fanouts: dict[tuple[int, str, str], SocketFanout] = {}
 _fanouts_lock = threading.Lock()
 
 
-def for_camera(app, cam, namespace: str, log) -> SocketFanout:
+def for_camera(app, cam, namespace: str) -> SocketFanout:
     key = (id(cam.link), cam.stream, namespace)
     with _fanouts_lock:
         if key not in _fanouts:
-            _fanouts[key] = SocketFanout(app, cam.link, cam.stream, cam.id, namespace, log)
+            _fanouts[key] = SocketFanout(app, cam.link, cam.stream, cam.id, namespace)
         return _fanouts[key]
