@@ -3,7 +3,26 @@ agent reports it over the link, so this works on the operator machine for every 
 
 from __future__ import annotations
 
+import os
+import stat
+
 import psutil
+
+
+def open_sockets(fd_dir: str = "/proc/self/fd") -> int | None:
+    """How many of this process's file descriptors are sockets, or None where /proc is missing.
+    (psutil's net_connections walks the kernel's whole TCP table: about 5 ms on every look.)"""
+    try:
+        entries = list(os.scandir(fd_dir))
+    except OSError:
+        return None
+    count = 0
+    for entry in entries:
+        try:
+            count += stat.S_ISSOCK(entry.stat().st_mode)
+        except OSError:
+            pass  # closed meanwhile (or the scan's own descriptor)
+    return count
 
 
 def dashboard_health(socketio) -> dict:
@@ -12,13 +31,9 @@ def dashboard_health(socketio) -> dict:
     proc = psutil.Process()
     with proc.oneshot():
         rss = proc.memory_info().rss
-        try:
-            sockets = len(proc.net_connections())
-        except (psutil.AccessDenied, AttributeError):
-            sockets = None
         threads = proc.num_threads()
     clients = len(getattr(socketio.server.eio, "sockets", {}))
-    return {"host": host_health(), "process": {"pid": proc.pid, "rss": rss, "open_sockets": sockets,
+    return {"host": host_health(), "process": {"pid": proc.pid, "rss": rss, "open_sockets": open_sockets(),
                                                "threads": threads, "socketio_clients": clients}}
 
 
