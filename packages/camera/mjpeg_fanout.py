@@ -1,10 +1,14 @@
-"""MJPEG fan-out: one writer thread per camera serves every plain MJPEG viewer of it.
+"""MJPEG fan-out: one writer per camera serves every plain MJPEG viewer of it.
 
 Each new frame becomes one multipart part (built once, original JPEG bytes), sent with one
 non-blocking ``send`` to each viewer that has received everything sent before (SIOCOUTQ is 0):
 a slow viewer gets the newest frame when it is ready, never a queue, and never delays the
 others. Viewers hand over their socket (Werkzeug's ``werkzeug.socket``); their request thread
-only waits, and re-checks the viewer's credentials."""
+only waits, and re-checks the viewer's credentials.
+
+With a few viewers the robot link's thread sends a new frame itself, as it arrives: a thread
+hand-off per frame costs more than the sends. The camera's writer thread does the rest (many
+viewers, the rest of partial sends, viewers still receiving the previous part, rate caps)."""
 
 from __future__ import annotations
 
@@ -23,6 +27,7 @@ ACK_POLL_S = 0.004  # how often viewers with bytes in flight are looked at again
 # unacknowledged: waiting for the very last ACK (delayed up to 40 ms by the peer) only ages it.
 READY_OUTQ = 2048
 IDLE_S = 0.5
+INLINE_VIEWERS = 16  # up to this many, a new frame is sent from the link thread (about 1 ms of work)
 
 
 @dataclass(eq=False)
@@ -63,6 +68,7 @@ class Fanout:
         self._selector.register(self._wake_r, selectors.EVENT_READ)
         self._part: tuple[int, bytes] | None = None  # (seq, part) of the newest frame
         self._pacer = FramePacer()
+        self._round = threading.Lock()
         link.subscribe(stream, self._on_frame)
         threading.Thread(target=self._run, name=f"mjpeg-{link.name}-{stream}", daemon=True).start()
 
@@ -75,8 +81,16 @@ class Fanout:
 
     def _on_frame(self, _data) -> None:
         self._pacer.arrived(time.monotonic())
-        if self.viewers:  # nobody watching: nothing to do (the part is built when someone is)
-            self._wake()
+        if not self.viewers:  # nobody watching: nothing to do (the part is built when someone is)
+            return
+        if len(self.viewers) <= INLINE_VIEWERS and self._round.acquire(blocking=False):
+            try:
+                served = self._send_newest()
+            finally:
+                self._round.release()
+            if served:
+                return
+        self._wake()
 
     def _wake(self) -> None:
         try:
@@ -124,62 +138,85 @@ class Fanout:
 
     def _run(self) -> None:
         while True:
-            with self._lock:
-                viewers = list(self.viewers)
-            for v in viewers:
-                if v.done.is_set():
-                    self._drop(v)
-                elif v.sock not in self._selector.get_map():
-                    self._watch(v, selectors.EVENT_READ)  # a closed viewer reads as EOF
-            newest = self._newest_part() if viewers else None
-            # someone still needs the newest frame (bytes in flight, a rate cap): look again soon;
-            # otherwise sleep until a new frame or a new viewer wakes us
-            waiting = newest is not None and any(v.sent_seq != newest[0] for v in viewers)
-            for key, events in self._selector.select(ACK_POLL_S if waiting else IDLE_S):
-                if key.fileobj == self._wake_r:
-                    try:
-                        os.read(self._wake_r, 4096)
-                    except BlockingIOError:
-                        pass
-                    continue
-                viewer = key.data
-                if events & selectors.EVENT_READ:
-                    try:
-                        if not viewer.sock.recv(4096):
-                            self._drop(viewer)
-                            continue
-                    except BlockingIOError:
-                        pass
-                    except OSError:
+            with self._round:
+                timeout = self._tidy()
+            events = self._selector.select(timeout)
+            with self._round:
+                self._handle(events)
+                self._send_newest()
+
+    def _tidy(self) -> float:
+        """Drop stopped viewers, watch new ones; how long the writer may sleep."""
+        with self._lock:
+            viewers = list(self.viewers)
+        for v in viewers:
+            if v.done.is_set():
+                self._drop(v)
+            elif v.sock not in self._selector.get_map():
+                self._watch(v, selectors.EVENT_READ)  # a closed viewer reads as EOF
+        newest = self._newest_part() if viewers else None
+        # someone still needs the newest frame (bytes in flight, a rate cap): look again soon;
+        # otherwise sleep until a new frame or a new viewer wakes us
+        waiting = newest is not None and any(v.sent_seq != newest[0] for v in viewers if not v.done.is_set())
+        return ACK_POLL_S if waiting else IDLE_S
+
+    def _handle(self, events) -> None:
+        for key, mask in events:
+            if key.fileobj == self._wake_r:
+                try:
+                    os.read(self._wake_r, 4096)
+                except BlockingIOError:
+                    pass
+                continue
+            viewer = key.data
+            if viewer not in self.viewers:
+                continue  # dropped since the select
+            if mask & selectors.EVENT_READ:
+                try:
+                    if not viewer.sock.recv(4096):
                         self._drop(viewer)
                         continue
-                if events & selectors.EVENT_WRITE and viewer.pending is not None:
-                    self._send(viewer, viewer.pending)
-                    if viewer.pending is None:
-                        self._watch(viewer, selectors.EVENT_READ)
-            newest = self._newest_part() if self.viewers else None
-            if newest is None:
-                continue
-            seq, part = newest
-            now = time.monotonic()
-            with self._lock:
-                viewers = list(self.viewers)
-            for v in viewers:
-                if v.pending is not None or v.sent_seq == seq or v.done.is_set():
-                    continue
-                if v.min_interval and now - v.sent_at < v.min_interval:
-                    continue
-                try:
-                    if unpack_outq(v.sock) > READY_OUTQ:
-                        continue  # the previous part is not delivered yet: wait, then send the newest
+                except BlockingIOError:
+                    pass
                 except OSError:
-                    self._drop(v)
+                    self._drop(viewer)
                     continue
-                if self._pacer.wait_for_next(now, first=v.sent_seq == -1):
-                    continue
-                v.sent_seq, v.sent_at = seq, now
-                v.frames += 1
-                self._send(v, part)
+            if mask & selectors.EVENT_WRITE and viewer.pending is not None:
+                self._send(viewer, viewer.pending)
+                if viewer.pending is None:
+                    self._watch(viewer, selectors.EVENT_READ)
+
+    def _send_newest(self) -> bool:
+        """Send the newest part to every viewer ready for it; False if one still waits."""
+        newest = self._newest_part() if self.viewers else None
+        if newest is None:
+            return True
+        seq, part = newest
+        now = time.monotonic()
+        with self._lock:
+            viewers = list(self.viewers)
+        served = True
+        for v in viewers:
+            if v.sent_seq == seq or v.done.is_set():
+                continue
+            if v.pending is not None or (v.min_interval and now - v.sent_at < v.min_interval):
+                served = False
+                continue
+            try:
+                if unpack_outq(v.sock) > READY_OUTQ:
+                    served = False
+                    continue  # the previous part is not delivered yet: wait, then send the newest
+            except OSError:
+                self._drop(v)
+                continue
+            if self._pacer.wait_for_next(now, first=v.sent_seq == -1):
+                continue
+            v.sent_seq, v.sent_at = seq, now
+            v.frames += 1
+            self._send(v, part)
+            if v.pending is not None:
+                served = False
+        return served
 
 
 _fanouts: dict[tuple[int, str], Fanout] = {}

@@ -6,9 +6,13 @@ from __future__ import annotations
 
 import socket
 import time
+from concurrent.futures import ThreadPoolExecutor
 
+import pytest
 import requests
 from helpers import PASSWORD, cli, csrf_from, wait_for
+
+from packages.camera.mjpeg_fanout import INLINE_VIEWERS
 
 ROBOT = "testbot"
 
@@ -47,7 +51,9 @@ def read_parts(sock: socket.socket, seconds: float) -> tuple[bytes, list[tuple[f
     return head, parts
 
 
-def test_original_bytes_to_many_viewers_and_a_stalled_one_delays_nobody(live_server, agent):
+# up to INLINE_VIEWERS, the link thread sends each frame; beyond, the camera's writer thread
+@pytest.mark.parametrize("n", [3, INLINE_VIEWERS + 2], ids=["sent-by-the-link-thread", "sent-by-the-writer-thread"])
+def test_original_bytes_to_many_viewers_and_a_stalled_one_delays_nobody(live_server, agent, n):
     server = live_server("--robot", agent.address, "--robot-token-file", str(agent.token_file))
     assert cli("users", "add", "val", "--role", "viewer", data_dir=server.data_dir, input=PASSWORD + "\n").returncode == 0
     token = cli("tokens", "create", "--user", "val", data_dir=server.data_dir).stdout.strip().splitlines()[-1]
@@ -56,8 +62,9 @@ def test_original_bytes_to_many_viewers_and_a_stalled_one_delays_nobody(live_ser
     assert wait_for(lambda: requests.get(server.url + f"/api/camera/{ROBOT}/front/snapshot", headers=auth,
                                          timeout=5).status_code == 200, 15, 0.2)
     stalled = open_stream(server.url, path, auth, rcvbuf=4096)  # connects, then never reads
-    viewers = [open_stream(server.url, path, auth) for _ in range(3)]
-    got = [read_parts(v, 2.0) for v in viewers]
+    viewers = [open_stream(server.url, path, auth) for _ in range(n)]
+    with ThreadPoolExecutor(n) as pool:
+        got = list(pool.map(lambda v: read_parts(v, 2.0), viewers))
     for head, parts in got:
         assert head.startswith(b"HTTP/1.1 200") and b"multipart/x-mixed-replace; boundary=rdframe" in head
         assert b"Cache-Control: no-store" in head
