@@ -1,10 +1,14 @@
-"""Socket.IO fan-out: one writer thread per camera sends ``frame`` events to every watcher
-connected over a WebSocket.
+"""Socket.IO fan-out: one writer per camera sends ``frame`` events to every watcher connected
+over a WebSocket.
 
 Each frame is encoded once (``BinaryEvent``) and written with one non-blocking send to each
 watcher that has acknowledged its previous frame: a watcher whose code is slow gets the newest
 frame when it is ready, never a queue, and never delays the others. Watchers on long-polling,
-or in another process, are served by the namespace's per-watcher loop instead."""
+or in another process, are served by the namespace's per-watcher loop instead.
+
+With a few watchers the robot link's thread sends a new frame itself, as it arrives: a thread
+hand-off per frame costs more than the sends. The camera's writer thread does the rest (many
+watchers, partly sent frames, late acknowledgements, rate caps, credential re-checks)."""
 
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ from .pacing import FramePacer
 
 POLL_S = 0.004  # how often watchers owed a frame (busy socket, rate cap) are looked at again
 IDLE_S = 0.5
+INLINE_WATCHERS = 16  # up to this many, a new frame is sent from the link thread (about 1 ms of work)
 ACK_TIMEOUT_S = 2.0  # a lost acknowledgement must not stall a watcher forever
 RECHECK_S = 2.0  # each watcher's credentials are re-checked this often
 VERDICT_S = 0.5  # a check's verdict serves the other watchers with the same credential this long
@@ -47,6 +52,7 @@ class SocketFanout:
         self._lock = threading.Lock()
         self._wakeup = threading.Event()
         self._pacer = FramePacer()
+        self._round = threading.Lock()  # one sending round at a time: the link thread's or the writer's
         self._event: tuple[int, BinaryEvent] | None = None  # (seq, encoded) of the newest frame
         self._verdicts: dict[tuple, tuple[float, bool]] = {}  # credential -> (checked at, still valid)
         link.subscribe(stream, self._on_frame)
@@ -59,9 +65,18 @@ class SocketFanout:
         self._wakeup.set()
 
     def _on_frame(self, _data) -> None:
-        self._pacer.arrived(time.monotonic())
-        if self.watchers:  # nobody watching: nothing to encode
-            self._wakeup.set()
+        now = time.monotonic()
+        self._pacer.arrived(now)
+        if not self.watchers:  # nobody watching: nothing to encode
+            return
+        if len(self.watchers) <= INLINE_WATCHERS and self._round.acquire(blocking=False):
+            try:
+                owed = self._send_newest(now)
+            finally:
+                self._round.release()
+            if not owed:
+                return
+        self._wakeup.set()
 
     def _acknowledged(self, watcher: Watcher) -> None:
         watcher.ready = True
@@ -103,37 +118,57 @@ class SocketFanout:
             app = self._app()
             if app is None:
                 return
-            owed = False
-            with self._lock:
-                watchers = list(self.watchers)
-            newest = self._newest_event() if watchers else None
-            now = time.monotonic()
-            for w in watchers:
-                if w.stop.is_set() or w.channel.closed or not self._still_allowed(app, w, now):
-                    w.stop.set()  # logged out, revoked or expired: the stream ends
-                    with self._lock:
-                        self.watchers.discard(w)
-                    continue
-                if not w.channel.flush():
-                    owed = True  # the rest of the previous frame is still going out
-                    continue
-                if not w.ready and now - w.sent_at > ACK_TIMEOUT_S:
-                    w.channel.forget(w.ack_id)
-                    w.ready = True
-                if newest is None or not w.ready or w.sent_seq == newest[0]:
-                    continue
-                if (w.min_interval and now - w.sent_at < w.min_interval) or w.channel.busy():
-                    owed = True
-                    continue
-                if self._pacer.wait_for_next(now, first=w.sent_seq == -1):
-                    continue  # the next frame wakes us
-                previous = w.sent_seq
-                w.ready, w.sent_seq, w.sent_at = False, newest[0], now  # before the send: the ack may come at once
-                w.ack_id = w.channel.send(newest[1], lambda *_, w=w: self._acknowledged(w))
-                if w.ack_id is not None:
-                    w.frames += 1
-                else:
-                    w.ready, w.sent_seq, owed = True, previous, True
+            with self._round:
+                now = time.monotonic()
+                owed = self._tidy(app, now)
+                owed = self._send_newest(now) or owed
+            del app
+
+    def _tidy(self, app, now: float) -> bool:
+        """End watchers that stopped, closed or lost the permission; send more of partly sent
+        frames; give up on lost acknowledgements. True while a partly sent frame is going out."""
+        owed = False
+        with self._lock:
+            watchers = list(self.watchers)
+        for w in watchers:
+            if w.stop.is_set() or w.channel.closed or not self._still_allowed(app, w, now):
+                w.stop.set()  # logged out, revoked or expired: the stream ends
+                with self._lock:
+                    self.watchers.discard(w)
+                continue
+            if not w.channel.flush():
+                owed = True  # the rest of the previous frame is still going out
+                continue
+            if not w.ready and now - w.sent_at > ACK_TIMEOUT_S:
+                w.channel.forget(w.ack_id)
+                w.ready = True
+        return owed
+
+    def _send_newest(self, now: float) -> bool:
+        """Send the newest frame to every watcher ready for it; True if one is still owed it
+        (a busy socket, a rate cap): the writer thread looks again soon."""
+        with self._lock:
+            watchers = list(self.watchers)
+        newest = self._newest_event() if watchers else None
+        if newest is None:
+            return False
+        owed = False
+        for w in watchers:
+            if w.stop.is_set() or not w.ready or w.sent_seq == newest[0]:
+                continue
+            if (w.min_interval and now - w.sent_at < w.min_interval) or w.channel.busy():
+                owed = True
+                continue
+            if self._pacer.wait_for_next(now, first=w.sent_seq == -1):
+                continue  # the next frame wakes us
+            previous = w.sent_seq
+            w.ready, w.sent_seq, w.sent_at = False, newest[0], now  # before the send: the ack may come at once
+            w.ack_id = w.channel.send(newest[1], lambda *_, w=w: self._acknowledged(w))
+            if w.ack_id is not None:
+                w.frames += 1
+            else:
+                w.ready, w.sent_seq, owed = True, previous, True
+        return owed
 
 
 _fanouts: dict[tuple[int, str, str], SocketFanout] = {}

@@ -23,9 +23,12 @@ ROBOT = "testbot"
 CAMERA = f"{ROBOT}/front"
 
 
-@pytest.fixture
-def served(robot_app):
-    """robot_app behind a real threaded Werkzeug server on loopback."""
+@pytest.fixture(params=["sent-by-the-link-thread", "sent-by-the-writer-thread"])
+def served(robot_app, request, monkeypatch):
+    """robot_app behind a real threaded Werkzeug server on loopback; a few watchers get each
+    frame from the link thread, many from the camera's writer thread: both ways are tested."""
+    if request.param == "sent-by-the-writer-thread":
+        monkeypatch.setattr(sys.modules[f"{MODULE_ROOT}.camera.socket_fanout"], "INLINE_WATCHERS", 0)
     server = make_server("127.0.0.1", 0, robot_app, threaded=True)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
