@@ -16,6 +16,7 @@ clients on HTTP long-polling, ``channel()`` returns None and callers emit as usu
 
 from __future__ import annotations
 
+import json
 import logging
 import select
 import socket
@@ -23,10 +24,10 @@ import threading
 import time
 
 from engineio.async_drivers._websocket_wsgi import SimpleWebSocketWSGI
-from socketio import packet as sio_packet
 
 RECV_BYTES = 65536
 log = logging.getLogger("dashboard.realtime")
+_json = json.JSONEncoder(separators=(",", ":"))  # compact, as python-socketio writes it
 
 
 class GuardedSocket:
@@ -239,11 +240,13 @@ class BinaryEvent:
     client's copy differs only in its acknowledgement id. The bytes themselves are not copied."""
 
     def __init__(self, namespace: str, event: str, meta: dict, data: bytes):
-        text, attachment = sio_packet.Packet(sio_packet.EVENT, namespace=namespace,
-                                             data=[event, {**meta, "data": data}]).encode()
-        body = text.index("[")  # "51-/ns," [ack id] '["event",{...}]'
-        self._head, self._body = ("4" + text[:body]).encode(), text[body:].encode()  # "4": engine.io message
-        self.binary = [frame_header(BINARY, len(attachment)), attachment]
+        # Socket.IO 5 binary event: "5<attachments>-<namespace>,<ack id><json>", the bytes a
+        # placeholder in the JSON and sent next as their own message. Written here, not with
+        # python-socketio's Packet: its general walk over the data costs more than the send.
+        head = "451-" if namespace == "/" else f"451-{namespace},"  # "4": engine.io message
+        body = [event, {**meta, "data": {"_placeholder": True, "num": 0}}]
+        self._head, self._body = head.encode(), _json.encode(body).encode()
+        self.binary = [frame_header(BINARY, len(data)), data]
 
     def frames(self, ack_id: int) -> list:
         """The buffers to send, in order: the text frame with ``ack_id``, then the attachment."""

@@ -58,15 +58,17 @@ def test_ack_filter_takes_only_its_acknowledgements_and_keeps_every_other_byte(c
     assert '42/camera,7["watch",{"camera":"r/c"}]' in texts and "43/camera,99[true]" in texts
 
 
-def test_binary_event_is_what_python_socketio_decodes():
+@pytest.mark.parametrize("namespace", ["/camera", "/"])
+def test_binary_event_is_what_python_socketio_decodes(namespace):
     jpeg = b"\xff\xd8" + bytes(range(256)) * 120 + b"\xff\xd9"
-    event = BinaryEvent("/camera", "frame", {"camera": "r/c", "seq": 3, "stamp": 1.5}, jpeg)
+    meta = {"camera": "r/c", "seq": 3, "stamp": 1.5, "clock_offset": -0.25, "note": 'a "quoted" \u00e9'}
+    event = BinaryEvent(namespace, "frame", meta, jpeg)
     frames = FrameProtocol(client=True, extensions=[])  # a client's side parses what the server sends
     frames.receive_bytes(b"".join(bytes(b) for b in event.frames(41)))
     messages = [f.payload for f in frames.received_frames()]
     assert len(messages) == 2 and isinstance(messages[0], str) and messages[0][0] == "4"  # engine.io message
     pkt = sio_packet.Packet(encoded_packet=messages[0][1:])
-    assert pkt.packet_type == sio_packet.BINARY_EVENT and pkt.namespace == "/camera" and pkt.id == 41
+    assert pkt.packet_type == sio_packet.BINARY_EVENT and pkt.namespace == (None if namespace == "/" else namespace) and pkt.id == 41
     assert pkt.add_attachment(bytes(messages[1]))  # the one attachment completes it
-    assert pkt.data == ["frame", {"camera": "r/c", "seq": 3, "stamp": 1.5, "data": jpeg}]
+    assert pkt.data == ["frame", {**meta, "data": jpeg}]
     assert event.frames(41)[2] is jpeg  # the frame's bytes are sent as they are, not copied
