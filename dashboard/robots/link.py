@@ -45,6 +45,7 @@ class RobotLink:
         self.last_error: str | None = None
         self.rtts: deque[float] = deque(maxlen=60)  # seconds
         self.offsets: deque[float] = deque(maxlen=60)  # agent clock - dashboard clock, seconds
+        self._offset = 0.0  # their median, updated per pong (camera fan-outs read it per frame)
         self.latest: dict[str, Data] = {}
         self.received_at: dict[str, float] = {}  # stream -> when its newest value arrived (dashboard clock)
         self._arrivals: dict[str, deque[tuple[float, int]]] = {}  # stream -> recent (time, bytes), for rates
@@ -93,7 +94,7 @@ class RobotLink:
 
     def clock_offset(self) -> float:
         """Agent clock minus dashboard clock (s), from the pings (NTP-style midpoint estimate)."""
-        return statistics.median(self.offsets) if self.offsets else 0.0
+        return self._offset
 
     def subscribe(self, stream: str, callback: Callable[[Data], None] | None = None) -> None:
         """Receive ``stream`` (idempotent; with ``callback``, also call it for each value)."""
@@ -304,6 +305,7 @@ class RobotLink:
             if 0 <= rtt < 60:
                 self.rtts.append(rtt)
                 self.offsets.append(msg.agent_time - (msg.sent + rtt / 2))
+                self._offset = statistics.median(self.offsets)
         elif isinstance(msg, DriveAck):
             with self._new_ack:
                 self._acks[msg.seq] = msg
