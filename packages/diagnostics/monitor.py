@@ -28,6 +28,13 @@ def create_events_table(conn) -> None:
     conn.execute(text("CREATE INDEX diagnostics_events_t ON diagnostics_events (t)"))
 
 
+def _advance(deadline: float, period: float, now: float) -> float:
+    """The next deadline on the task's own grid, so that tasks whose periods are multiples of
+    each other fall due together, one wake-up for all; a task that fell behind skips ahead."""
+    deadline += period
+    return deadline if deadline > now else now + period
+
+
 class Monitor:
     def __init__(self, package):
         self.pkg = package  # no reference to the app: the thread ends when the app goes
@@ -146,7 +153,7 @@ class Monitor:
 
     # -- the thread -----------------------------------------------------------------------
     def _run(self, app_ref) -> None:
-        next_sample = next_point = next_check = 0.0
+        next_sample = next_point = next_check = time.monotonic()
         # sleep until the next task is due (at most TICK_S): no idle wake-ups on a small robot
         while not self._stop.wait(min(max(min(next_sample, next_point, next_check) - time.monotonic(), 0.01), TICK_S)):
             app = app_ref()
@@ -162,13 +169,13 @@ class Monitor:
             try:
                 with app.app_context():
                     if now >= next_sample:
-                        next_sample = now + 1.0 / self.settings.sample_hz
+                        next_sample = _advance(next_sample, 1.0 / self.settings.sample_hz, now)
                         self.sample_illumination()
                     if now >= next_point:
-                        next_point = now + 1.0
+                        next_point = _advance(next_point, 1.0, now)
                         self.record_point()
                     if now >= next_check:
-                        next_check = now + self.settings.check_interval_s
+                        next_check = _advance(next_check, self.settings.check_interval_s, now)
                         self.evaluate()
             except Exception:  # a diagnostics problem must not end the monitor
                 self.pkg.log.exception("diagnostics monitor")
