@@ -86,8 +86,8 @@ def _robots(config: Config, st: DashboardState):
     """Links to the configured robot agents; they connect in the background once started."""
     from .robots.registry import Robots, read_token
 
-    def changed(link):  # tell every open shell about online/offline
-        st.socketio.emit("robots", st.robots.statuses(), namespace="/")
+    def changed(link):  # tell every open shell about online/offline (no pose: that would keep telemetry coming)
+        st.socketio.emit("robots", st.robots.statuses(pose=False), namespace="/")
 
     return Robots(config.robots, read_token(config.robot_token_file), on_change=changed, tls_ca=config.robot_tls_ca)
 
@@ -143,6 +143,6 @@ def _shell_context() -> dict:
         "version": __version__,
         "site_name": st.core_settings().site_name,
         "menu": st.registry.menu_for(current_user, url_for),
-        "robots": st.robots.statuses() if current_user.is_authenticated else [],
+        "robots": st.robots.statuses(pose=False) if current_user.is_authenticated else [],  # the bar shows no pose
         "current_user": current_user,
     }

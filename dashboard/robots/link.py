@@ -28,6 +28,7 @@ LATENCY_WINDOW = 5  # pings: the latency figure follows a change within about 5 
 RATE_WINDOW_S = 2.0  # stream rates are measured over this many seconds
 RATE_SAMPLES = 256  # arrivals kept per stream (enough for 2 s at 120 Hz)
 BACKOFF = (0.2, 0.5, 1, 2, 4, 8)
+ON_DEMAND_IDLE_S = 10.0  # an on-demand stream is unsubscribed this long after its last read
 
 
 class LinkError(Exception):
@@ -52,6 +53,7 @@ class RobotLink:
         self._new_data = threading.Condition()
         self.events: deque[Event] = deque(maxlen=100)
         self._subs: dict[str, list[Callable[[Data], None]]] = {}
+        self._on_demand: dict[str, float] = {}  # stream -> when it was last read (monotonic)
         self._event_listeners: list[Callable[[Event], None]] = []
         self._acks: dict[int, DriveAck] = {}
         self._new_ack = threading.Condition()
@@ -107,6 +109,22 @@ class RobotLink:
                 self._send(Subscribe(stream=stream))
             except LinkError:
                 pass  # the link just dropped: the subscription is recorded and sent again on reconnect
+
+    def wanted(self, stream: str, wait_s: float = 0.5) -> Data | None:
+        """The newest value of ``stream``, received only while someone reads it: the first read
+        subscribes (and waits up to ``wait_s`` for a value if the robot lists the stream), and
+        the link unsubscribes ON_DEMAND_IDLE_S after the last read. For telemetry: decoding 20
+        messages a second that nobody looks at costs a small robot's dashboard more than
+        serving a camera viewer."""
+        first = stream not in self._on_demand
+        self._on_demand[stream] = time.monotonic()
+        if first:
+            self.subscribe(stream)
+        msg = self.latest.get(stream)
+        if (msg is None and wait_s > 0 and self.online and stream in self.description.get("streams", {})
+                and threading.current_thread() is not self._thread):  # the link thread cannot wait for itself
+            msg = self.wait_newer(stream, -1, wait_s)
+        return msg
 
     def unsubscribe(self, stream: str, callback=None) -> None:
         listeners = self._subs.get(stream)
@@ -191,9 +209,11 @@ class RobotLink:
                 self._new_ack.wait(remaining)
         return ack
 
-    def status(self) -> dict[str, Any]:
+    def status(self, pose: bool = True) -> dict[str, Any]:
+        """Name, address, link state, capabilities and latency; with ``pose``, the pose from
+        telemetry (which this read then keeps flowing, see ``wanted``)."""
         d = self.description
-        telemetry = self.latest.get("telemetry")
+        telemetry = self.wanted("telemetry") if pose else None
         pose = telemetry.payload.get("pose") if telemetry and isinstance(telemetry.payload, dict) else None
         return {"name": self.name, "address": self.address, "status": "online" if self.online else "offline",
                 "backend": d.get("backend"), "type": d.get("type"), "capabilities": d.get("capabilities", []),
@@ -274,6 +294,7 @@ class RobotLink:
             if now >= next_ping:
                 self._send(Ping(id=next(self._ids), sent=time.time()))
                 next_ping = now + PING_PERIOD
+                self._drop_unread(now)
             try:
                 data = sock.recv(262144)
             except socket.timeout:
@@ -285,6 +306,13 @@ class RobotLink:
                     self._dispatch(decode_body(body))
                 except ProtocolError as exc:  # a bad message from the agent: report, carry on
                     log.warning("bad message from %s: %s", self.name, exc.message)
+
+    def _drop_unread(self, now: float) -> None:
+        for stream, last_read in list(self._on_demand.items()):
+            if now - last_read > ON_DEMAND_IDLE_S and not self._subs.get(stream):  # no listener either
+                del self._on_demand[stream]
+                self.unsubscribe(stream)
+                self.latest.pop(stream, None)  # an old value must not read as the current one
 
     def _dispatch(self, msg) -> None:
         if isinstance(msg, Data):

@@ -20,8 +20,6 @@ class Robots:
         tls = ssl.create_default_context(cafile=str(tls_ca)) if tls_ca else None
         self.links = [RobotLink(a, token or "", "dashboard", tls=tls if a.startswith("tcp:") else None,
                                 on_change=on_change) for a in addresses]
-        for link in self.links:
-            link.subscribe("telemetry")  # pose and measured velocity for every page
 
     def start(self) -> None:
         for link in self.links:
@@ -34,8 +32,8 @@ class Robots:
     def get(self, name: str) -> RobotLink | None:
         return next((link for link in self.links if link.name == name), None)
 
-    def statuses(self) -> list[dict]:
-        return [link.status() for link in self.links]
+    def statuses(self, pose: bool = True) -> list[dict]:
+        return [link.status(pose) for link in self.links]
 
 
 def read_token(path: Path | None) -> str | None:

@@ -107,7 +107,7 @@ class Teleop:
         lease = self.leases.get(robot).public()
         if link is None:
             raise KeyError(robot)
-        telemetry = link.latest.get("telemetry")
+        telemetry = link.wanted("telemetry")  # pose and measured velocity flow while someone looks
         payload = telemetry.payload if telemetry is not None and isinstance(telemetry.payload, dict) else {}
         safety = None
         if link.online:

@@ -12,7 +12,7 @@ def robot_app(agent, make_app, accounts_for):
     link = st.robots.links[0]
     assert link.wait_online(10)
     link.subscribe("camera/front")  # what the drive page's camera view does
-    assert wait_for(lambda: link.age("camera/front") is not None and "telemetry" in link.latest)
+    assert wait_for(lambda: link.age("camera/front") is not None and link.wanted("telemetry") is not None)
     app.tokens = accounts_for(app)
     app.link = link
     yield app

@@ -380,3 +380,23 @@ def test_injected_link_delay_shows_in_the_latency_figure(tmp_path):
         time.sleep(0.3)  # the proxy threads notice the stop before the listener goes
         listener.close()
         proc.stop()
+
+
+def test_an_on_demand_stream_flows_only_while_someone_reads_it(agent, monkeypatch):
+    from dashboard.robots import link as link_module
+
+    monkeypatch.setattr(link_module, "ON_DEMAND_IDLE_S", 1.0)
+    link = link_module.RobotLink(agent.address, agent.token).start()
+    try:
+        assert link.wait_online()
+        time.sleep(0.5)
+        assert "telemetry" not in link.latest  # nobody asked: nothing is received
+        first = link.wanted("telemetry")  # the first read subscribes and waits for a value
+        assert first is not None and "pose" in first.payload
+        assert wait_for(lambda: link.wanted("telemetry").seq > first.seq + 5, 2)  # 20 Hz while read
+        assert wait_for(lambda: "telemetry" not in link.latest, 4)  # unread for 1 s: dropped
+        time.sleep(0.6)
+        assert "telemetry" not in link.latest  # and unsubscribed: no value arrives any more
+        assert link.wanted("telemetry") is not None  # read again: it comes again
+    finally:
+        link.stop()

@@ -23,7 +23,7 @@ def call(client, event, data, namespace="/teleop"):
 
 
 def speed(app):
-    return app.link.latest["telemetry"].payload["velocity"]["v"]
+    return app.link.wanted("telemetry").payload["velocity"]["v"]
 
 
 def test_lease_rules(robot_app):
