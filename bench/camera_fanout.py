@@ -240,11 +240,17 @@ while True:
 
 
 def cpu_seconds(pid: int) -> float:
+    """CPU time of the process and its children, to the nanosecond: the kernel's per-process CPU
+    clock (Linux's clock_getcpuclockid(pid)), where psutil counts in 10 ms ticks: at 1 viewer,
+    180 frames in 6 s, a tick is 55 µs per frame."""
     total = 0.0
     proc = psutil.Process(pid)
     for p in [proc, *proc.children(recursive=True)]:
-        t = p.cpu_times()
-        total += t.user + t.system
+        try:
+            total += time.clock_gettime(((~p.pid) << 3) | 2)  # MAKE_PROCESS_CPUCLOCK(pid, CPUCLOCK_SCHED)
+        except OSError:  # not Linux
+            t = p.cpu_times()
+            total += t.user + t.system
     return total
 
 
