@@ -42,10 +42,14 @@ def test_camera_views_show_frames_that_change(stack, new_page):
     mjpeg = w.page.locator(f'section[data-camera="{ROBOT}/front"] img.camera-mjpeg')
     # polled from here: the page's CSP forbids eval, which JS-predicate waiting may need
     assert wait_for(lambda: mjpeg.evaluate("el => el.naturalWidth") == 640, 10, 0.1)
-    shots = [mjpeg.screenshot() for _ in range(4) if not w.page.wait_for_timeout(300)]
-    # the <img> is a live stream, not a still (the sim's sensor noise repeats every 8 frames,
-    # so two shots alone can match by chance)
-    assert len(set(shots)) > 1
+    # the <img> is a live stream, not a still: shots taken over a few seconds differ (not any two:
+    # the sim's sensor noise repeats every 8 frames, and a loaded CI browser repaints late)
+    shots = {mjpeg.screenshot()}
+    deadline = time.monotonic() + 5
+    while len(shots) < 2 and time.monotonic() < deadline:
+        w.page.wait_for_timeout(250)
+        shots.add(mjpeg.screenshot())
+    assert len(shots) > 1, "the MJPEG view showed one still image for 5 s"
     assert w.errors == []
 
 
