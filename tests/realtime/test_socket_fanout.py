@@ -12,7 +12,6 @@ import threading
 import time
 
 import pytest
-import socketio
 import websocket
 from helpers import wait_for
 from werkzeug.serving import make_server
@@ -39,28 +38,60 @@ def served(robot_app, request, monkeypatch):
 
 
 class Watcher:
-    """A python-socketio client that records every frame and acknowledges it unless told not to."""
+    """A hand-driven Engine.IO 4 / Socket.IO 5 client, as the browser's camera view behaves: it
+    records every frame and acknowledges it, unless told not to. (python-socketio's own sync
+    client handles each message in a new thread, so there a frame's attachment can overtake its
+    header: upstream issue #403.)"""
+
+    HEAD = "451-/camera,"
 
     def __init__(self, app, ack: bool = True):
         self.frames: list[dict] = []
-        self.release = threading.Event()
-        self.client = socketio.Client(reconnection=False)
+        self.replies: list[str] = []
+        self.errors: list[str] = []
+        self.ack = ack
+        ws_url = app.url.replace("http://", "ws://") + "/socket.io/?EIO=4&transport=websocket"
+        self.ws = websocket.create_connection(ws_url, timeout=10)
+        assert self.ws.recv().startswith("0{")  # engine.io open
+        self.ws.send("40/camera," + json.dumps({"token": app.tokens["viewer"]}))
+        connected = self.ws.recv()
+        assert connected.startswith("40/camera,{"), connected
+        self.sid = json.loads(connected[len("40/camera,"):])["sid"]
+        self.ws.send('42/camera,1["watch",' + json.dumps({"camera": CAMERA}) + "]")
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+        watched = "43/camera,1["  # the reply to watch (id 1); frames may overtake it
+        assert wait_for(lambda: any(r.startswith(watched) for r in self.replies), 10), self.replies
+        reply = next(r for r in self.replies if r.startswith(watched))
+        assert json.loads(reply[len(watched) - 1:])[0]["ok"], reply
 
-        @self.client.on("frame", namespace="/camera")
-        def on_frame(msg):
-            self.frames.append({**msg, "received": time.time()})
-            if not ack:
-                self.release.wait(10)  # the viewer's code never finishes: no acknowledgement
-            return True
-
-        self.client.connect(app.url, namespaces=["/camera"], transports=["websocket"],
-                            auth={"token": app.tokens["viewer"]}, wait_timeout=10)
-        reply = self.client.call("watch", {"camera": CAMERA}, namespace="/camera", timeout=10)
-        assert reply["ok"], reply
+    def _read(self):
+        ack_id, meta = None, None
+        while True:
+            try:
+                msg = self.ws.recv()
+            except Exception:
+                return  # closed
+            if msg == "2":
+                self.ws.send("3")  # engine.io ping -> pong
+            elif isinstance(msg, str) and msg.startswith(self.HEAD):  # a frame; its attachment comes next
+                if meta is not None:
+                    self.errors.append("a frame event without its attachment")
+                body = msg[len(self.HEAD):]
+                ack_id, meta = int(body[:body.index("[")]), json.loads(body[body.index("["):])[1]
+            elif isinstance(msg, str):
+                self.replies.append(msg)
+            elif meta is None:
+                self.errors.append("an attachment without its frame event")
+            else:
+                self.frames.append({**meta, "data": bytes(msg), "received": time.time()})
+                if self.ack:
+                    self.ws.send(f"43/camera,{ack_id}[true]")
+                ack_id, meta = None, None
 
     def close(self):
-        self.release.set()
-        self.client.disconnect()
+        self.ws.close()
+        self._thread.join(5)
 
 
 class SlowReader:
@@ -101,7 +132,7 @@ def test_direct_frames_reach_every_watcher_and_silent_ones_delay_nobody(served):
     silent = Watcher(served, ack=False)  # reads, never acknowledges
     watchers = [Watcher(served) for _ in range(3)]
     for w in [silent, *watchers]:
-        assert st.direct.channel("/camera", w.client.get_sid("/camera")) is not None  # served directly
+        assert st.direct.channel("/camera", w.sid) is not None  # served directly
     assert wait_for(lambda: fanout_watchers(served) == 4, 5)
     time.sleep(2.0)
     counts = [len(w.frames) for w in watchers]
@@ -117,6 +148,7 @@ def test_direct_frames_reach_every_watcher_and_silent_ones_delay_nobody(served):
             assert by_seq.setdefault(f["seq"], f["data"]) == f["data"]
     # the silent watcher got its first frame, then one more only when its acknowledgement timed out
     assert 1 <= len(silent.frames) <= 2, len(silent.frames)
+    assert all(w.errors == [] for w in [silent, *watchers]), [w.errors for w in [silent, *watchers]]  # whole frames
     for w in [silent, *watchers]:
         w.close()
     assert wait_for(lambda: fanout_watchers(served) == 0, 5)  # disconnected watchers are dropped
@@ -157,5 +189,6 @@ def test_a_partly_sent_frame_never_interleaves_with_other_messages(served):
     assert any(r.startswith("43/camera,1") for r in replies)
     assert sum(r.startswith("43/camera,1") and '"ok":true' in r for r in replies) >= frames - 1
     assert len(fast.frames) >= 60, len(fast.frames)  # the other watcher kept its 30 fps
+    assert fast.errors == []
     slow.close()
     fast.close()
