@@ -87,7 +87,7 @@ def _robots(config: Config, st: DashboardState):
     from .robots.registry import Robots, read_token
 
     def changed(link):  # tell every open shell about online/offline (no pose: that would keep telemetry coming)
-        st.socketio.emit("robots", st.robots.statuses(pose=False), namespace="/")
+        st.socketio.emit("robots", st.robots.statuses(with_pose=False), namespace="/")
 
     return Robots(config.robots, read_token(config.robot_token_file), on_change=changed, tls_ca=config.robot_tls_ca)
 
@@ -143,6 +143,6 @@ def _shell_context() -> dict:
         "version": __version__,
         "site_name": st.core_settings().site_name,
         "menu": st.registry.menu_for(current_user, url_for),
-        "robots": st.robots.statuses(pose=False) if current_user.is_authenticated else [],  # the bar shows no pose
+        "robots": st.robots.statuses(with_pose=False) if current_user.is_authenticated else [],  # the bar shows no pose
         "current_user": current_user,
     }

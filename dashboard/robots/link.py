@@ -209,11 +209,11 @@ class RobotLink:
                 self._new_ack.wait(remaining)
         return ack
 
-    def status(self, pose: bool = True) -> dict[str, Any]:
-        """Name, address, link state, capabilities and latency; with ``pose``, the pose from
+    def status(self, with_pose: bool = True) -> dict[str, Any]:
+        """Name, address, link state, capabilities and latency; ``with_pose``, the pose from
         telemetry (which this read then keeps flowing, see ``wanted``)."""
         d = self.description
-        telemetry = self.wanted("telemetry") if pose else None
+        telemetry = self.wanted("telemetry") if with_pose else None
         pose = telemetry.payload.get("pose") if telemetry and isinstance(telemetry.payload, dict) else None
         return {"name": self.name, "address": self.address, "status": "online" if self.online else "offline",
                 "backend": d.get("backend"), "type": d.get("type"), "capabilities": d.get("capabilities", []),

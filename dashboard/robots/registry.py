@@ -32,8 +32,8 @@ class Robots:
     def get(self, name: str) -> RobotLink | None:
         return next((link for link in self.links if link.name == name), None)
 
-    def statuses(self, pose: bool = True) -> list[dict]:
-        return [link.status(pose) for link in self.links]
+    def statuses(self, with_pose: bool = True) -> list[dict]:
+        return [link.status(with_pose) for link in self.links]
 
 
 def read_token(path: Path | None) -> str | None:

@@ -20,14 +20,14 @@ import time
 from dataclasses import dataclass, field
 
 from .outq import unpack_outq
-from .pacing import FramePacer
+from .pacing import INLINE_MAX, FramePacer, send_from_link_thread
 
 ACK_POLL_S = 0.004  # how often viewers with bytes in flight are looked at again
 # A viewer is ready for the newest frame once at most this much of the previous part is still
 # unacknowledged: waiting for the very last ACK (delayed up to 40 ms by the peer) only ages it.
 READY_OUTQ = 2048
 IDLE_S = 0.5
-INLINE_VIEWERS = 16  # up to this many, a new frame is sent from the link thread (about 1 ms of work)
+INLINE_VIEWERS = INLINE_MAX
 
 
 @dataclass(eq=False)
@@ -83,14 +83,8 @@ class Fanout:
         self._pacer.arrived(time.monotonic())
         if not self.viewers:  # nobody watching: nothing to do (the part is built when someone is)
             return
-        if len(self.viewers) <= INLINE_VIEWERS and self._round.acquire(blocking=False):
-            try:
-                served = self._send_newest()
-            finally:
-                self._round.release()
-            if served:
-                return
-        self._wake()
+        if len(self.viewers) > INLINE_VIEWERS or send_from_link_thread(self._round, self._send_newest):
+            self._wake()
 
     def _wake(self) -> None:
         try:
@@ -187,24 +181,24 @@ class Fanout:
                     self._watch(viewer, selectors.EVENT_READ)
 
     def _send_newest(self) -> bool:
-        """Send the newest part to every viewer ready for it; False if one still waits."""
+        """Send the newest part to every viewer ready for it; True if one is still owed it."""
         newest = self._newest_part() if self.viewers else None
         if newest is None:
-            return True
+            return False
         seq, part = newest
         now = time.monotonic()
         with self._lock:
             viewers = list(self.viewers)
-        served = True
+        owed = False
         for v in viewers:
             if v.sent_seq == seq or v.done.is_set():
                 continue
             if v.pending is not None or (v.min_interval and now - v.sent_at < v.min_interval):
-                served = False
+                owed = True
                 continue
             try:
                 if unpack_outq(v.sock) > READY_OUTQ:
-                    served = False
+                    owed = True
                     continue  # the previous part is not delivered yet: wait, then send the newest
             except OSError:
                 self._drop(v)
@@ -215,8 +209,8 @@ class Fanout:
             v.frames += 1
             self._send(v, part)
             if v.pending is not None:
-                served = False
-        return served
+                owed = True
+        return owed
 
 
 _fanouts: dict[tuple[int, str], Fanout] = {}

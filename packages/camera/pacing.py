@@ -1,6 +1,22 @@
-"""When a viewer that is ready for a frame should get the newest one, for both fan-outs."""
+"""When a viewer that is ready for a frame should get the newest one, and who sends it, for
+both fan-outs."""
 
 from __future__ import annotations
+
+# Up to this many viewers of a camera, the link thread sends a new frame itself as it arrives
+# (about 1 ms of work): a hand-off to the writer thread per frame costs more than the sends.
+INLINE_MAX = 16
+
+
+def send_from_link_thread(round_lock, send_newest) -> bool:
+    """Run a sending round in the link thread, unless the writer thread is in one; True if the
+    writer must still look (it was busy, or a viewer is still owed the frame)."""
+    if not round_lock.acquire(blocking=False):
+        return True
+    try:
+        return send_newest()
+    finally:
+        round_lock.release()
 
 
 class FramePacer:

@@ -19,11 +19,11 @@ from dataclasses import dataclass, field
 
 from dashboard.api import BinaryEvent, Channel, still_valid
 
-from .pacing import FramePacer
+from .pacing import INLINE_MAX, FramePacer, send_from_link_thread
 
 POLL_S = 0.004  # how often watchers owed a frame (busy socket, rate cap) are looked at again
 IDLE_S = 0.5
-INLINE_WATCHERS = 16  # up to this many, a new frame is sent from the link thread (about 1 ms of work)
+INLINE_WATCHERS = INLINE_MAX
 ACK_TIMEOUT_S = 2.0  # a lost acknowledgement must not stall a watcher forever
 RECHECK_S = 2.0  # each watcher's credentials are re-checked this often
 VERDICT_S = 0.5  # a check's verdict serves the other watchers with the same credential this long
@@ -69,14 +69,8 @@ class SocketFanout:
         self._pacer.arrived(now)
         if not self.watchers:  # nobody watching: nothing to encode
             return
-        if len(self.watchers) <= INLINE_WATCHERS and self._round.acquire(blocking=False):
-            try:
-                owed = self._send_newest(now)
-            finally:
-                self._round.release()
-            if not owed:
-                return
-        self._wakeup.set()
+        if len(self.watchers) > INLINE_WATCHERS or send_from_link_thread(self._round, lambda: self._send_newest(now)):
+            self._wakeup.set()
 
     def _acknowledged(self, watcher: Watcher) -> None:
         watcher.ready = True
