@@ -117,8 +117,13 @@ class Agent:
             kind, where = link_server.parse_listen(address)
             if kind == "unix":
                 Path(where).unlink(missing_ok=True)
-        for session in list(self.sessions):
+        sessions = list(self.sessions)
+        for session in sessions:
             session.close()
+        # Let each session finish its own clean-up; cancelled mid-close, asyncio logs an error.
+        handlers = [s.task for s in sessions if s.task is not None]
+        if handlers:
+            await asyncio.wait(handlers, timeout=2)
         await self.backend.stop()
         log.info("agent stopped; robot stopped")
 

@@ -249,6 +249,8 @@ def test_reconnects_after_the_agent_restarts(agent):
     agent.stop()
     assert wait_for(lambda: not link.online, timeout=5)
     assert link.status()["status"] == "offline"
+    # A connected session ends cleanly on SIGTERM, not cancelled mid-close with a logged traceback.
+    assert agent.proc.returncode == 0 and not [line for line in agent.lines if "Traceback" in line or "ERROR" in line]
     agent.start()
     assert link.wait_online(timeout=15)
     assert link.call("describe")["name"] == "testbot"
