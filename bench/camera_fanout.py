@@ -5,7 +5,9 @@ MJPEG and over Socket.IO, and in the same run the foxglove-sdk WebSocket server 
 same frames. Plus two slow-viewer cases beside 10 normal viewers. Loopback only, bounded in
 count and time. Needs: pip install -e '.[bench]'.
 
-    python bench/camera_fanout.py --viewers 1,10,50,200 --seconds 6 --slow --repeat 3
+    scripts/netns-run python bench/camera_fanout.py --viewers 1,10,50,200 --seconds 6 --slow --repeat 3
+
+(--slow shapes loopback with tc, so it runs in a private network namespace.)
 """
 
 from __future__ import annotations
@@ -111,43 +113,53 @@ class Viewer:
             self.frames += 1
 
 
-async def mjpeg_viewer(viewer: Viewer, port: int, token: str, stop: asyncio.Event, rate_bps: float | None = None):
+async def mjpeg_viewer(viewer: Viewer, port: int, token: str, stop: asyncio.Event, local_port: int = 0):
     sock = socket.socket()
-    if rate_bps:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 * 1024)  # a weak link holds little
+    sock.bind(("127.0.0.1", local_port))  # a given port: the weak-link case shapes what reaches it
     sock.setblocking(False)
     await asyncio.get_running_loop().sock_connect(sock, ("127.0.0.1", port))
-    # a weak link holds little: the client buffers at most ~2 x limit before the window closes
-    reader, writer = await asyncio.open_connection(sock=sock, limit=4 * 1024 if rate_bps else 2**20)
+    reader, writer = await asyncio.open_connection(sock=sock, limit=2**20)
     writer.write(f"GET /api/camera/{ROBOT}/front/mjpeg HTTP/1.1\r\nHost: 127.0.0.1\r\n"
                  f"Authorization: Bearer {token}\r\n\r\n".encode())
     await writer.drain()
     await reader.readuntil(b"\r\n\r\n")  # response headers
-    budget_t = time.monotonic()
     try:
         while not stop.is_set():
             await reader.readuntil(b"--rdframe\r\n")
             head = await reader.readuntil(b"\r\n\r\n")
             fields = dict(l.split(": ", 1) for l in head.decode().strip().split("\r\n") if ": " in l)
-            length = int(fields["Content-Length"])
-            if rate_bps:  # read no faster than the link carries
-                got = 0
-                while got < length:
-                    chunk = await reader.readexactly(min(4096, length - got))
-                    got += len(chunk)
-                    budget_t += len(chunk) * 8 / rate_bps
-                    delay = budget_t - time.monotonic()
-                    if delay > 0:
-                        await asyncio.sleep(delay)
-                    else:
-                        budget_t = time.monotonic()
-            else:
-                await reader.readexactly(length)
+            await reader.readexactly(int(fields["Content-Length"]))
             viewer.got(float(fields["X-Capture-Time"]))
     except (asyncio.IncompleteReadError, ConnectionError):
         pass
     finally:
         writer.close()
+
+
+def in_private_netns() -> bool:
+    """Only a loopback interface here: the private network namespace of scripts/netns-run."""
+    return [name for _, name in socket.if_nameindex()] == ["lo"]
+
+
+class WeakLink:
+    """Loopback traffic to one local TCP port limited to ``rate`` (tc: an htb class and a u32
+    filter; everything else bypasses the shaping), as a learner's weak Wi-Fi. Only inside a
+    private network namespace: this changes the loopback interface."""
+
+    def __init__(self, port: int, rate: str = "3mbit"):
+        if not in_private_netns():
+            sys.exit("the weak-link case shapes loopback with tc: run the bench under scripts/netns-run")
+        self._tc("qdisc", "add", "dev", "lo", "root", "handle", "1:", "htb")  # unclassified: not shaped
+        self._tc("class", "add", "dev", "lo", "parent", "1:", "classid", "1:1", "htb", "rate", rate, "ceil", rate)
+        self._tc("filter", "add", "dev", "lo", "parent", "1:", "protocol", "ip", "prio", "1", "u32",
+                 "match", "ip", "dport", str(port), "0xffff", "flowid", "1:1")
+
+    @staticmethod
+    def _tc(*args: str) -> None:
+        subprocess.run(["tc", *args], check=True, capture_output=True)
+
+    def close(self) -> None:
+        self._tc("qdisc", "del", "dev", "lo", "root")
 
 
 async def messages(ws, stop: asyncio.Event):
@@ -257,6 +269,7 @@ def cpu_seconds(pid: int) -> float:
 async def run_case(kind: str, n: int, seconds: float, stack: Stack, fox: FoxglovePeer | None,
                    slow: str | None = None) -> dict:
     stop = asyncio.Event()
+    weak_link = None
     viewers = [Viewer() for _ in range(n)]
     slow_viewer = Viewer() if slow else None
     tasks = []
@@ -270,7 +283,9 @@ async def run_case(kind: str, n: int, seconds: float, stack: Stack, fox: Foxglov
     if slow == "socketio-10fps":
         tasks.append(asyncio.create_task(socketio_viewer(slow_viewer, stack.port, stack.token, stop, consume_s=0.1)))
     elif slow == "mjpeg-3mbit":
-        tasks.append(asyncio.create_task(mjpeg_viewer(slow_viewer, stack.port, stack.token, stop, rate_bps=3e6)))
+        port = free_port()
+        weak_link = WeakLink(port, "3mbit")
+        tasks.append(asyncio.create_task(mjpeg_viewer(slow_viewer, stack.port, stack.token, stop, local_port=port)))
     await asyncio.sleep(2.0)  # connect and warm up
     pid = fox.server_pid if kind == "foxglove" else stack.server_pid
     cpu0 = cpu_seconds(pid)
@@ -284,6 +299,8 @@ async def run_case(kind: str, n: int, seconds: float, stack: Stack, fox: Foxglov
     await asyncio.wait(tasks, timeout=10)
     for t in tasks:
         t.cancel()
+    if weak_link:
+        weak_link.close()
     ages = [a for v in viewers for a in v.ages]
     delivered = sum(v.frames for v in viewers) + (slow_viewer.frames if slow_viewer else 0)
     result = {
@@ -316,8 +333,10 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=1, help="run the whole matrix this many times (median, spread)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "out" / "camera_fanout.json")
     args = ap.parse_args()
-    counts = [int(x) for x in args.viewers.split(",")]
-    if max(counts) > MAX_VIEWERS or args.seconds > MAX_SECONDS or not 1 <= args.repeat <= 5:
+    counts = [int(x) for x in args.viewers.split(",") if x]  # "": only the slow-viewer cases
+    if args.slow and not in_private_netns():
+        sys.exit("--slow shapes loopback with tc for its weak-link case: run under scripts/netns-run")
+    if max(counts, default=0) > MAX_VIEWERS or args.seconds > MAX_SECONDS or not 1 <= args.repeat <= 5:
         sys.exit(f"bounded: at most {MAX_VIEWERS} viewers, {MAX_SECONDS} s per case and 5 repeats")
     results = []
     with tempfile.TemporaryDirectory(prefix="fanout-") as tmp:
