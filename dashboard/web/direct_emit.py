@@ -45,7 +45,8 @@ class GuardedSocket:
         self._pending: memoryview | None = None  # the rest of a direct write the socket did not take
         self.closed = False
         self._acks = AckFilter()
-        self._input = threading.Condition()  # reads: the filter's output, end of input
+        self._reading = threading.Lock()  # reads and close; a plain lock: the reader takes it per message
+        self._input = threading.Condition(self._reading)  # the filter's output, end of input
         self._eof: OSError | bool = False
         self._on_close = on_close
 
@@ -70,7 +71,7 @@ class GuardedSocket:
 
     def read_some(self) -> bool:
         """From the reader thread, when the socket is readable; False at the end of input."""
-        with self._input:  # close() takes it too: never a recv on a closed, maybe reused, fd
+        with self._reading:  # close() takes it too: never a recv on a closed, maybe reused, fd
             if self.closed:
                 return False
             try:
@@ -83,8 +84,7 @@ class GuardedSocket:
                 self._eof = data if isinstance(data, OSError) else True
                 self._input.notify_all()
                 return False
-            self._acks.feed(data)
-            if self._acks.ready:
+            if self._acks.feed(data):
                 self._input.notify_all()
         return True
 
@@ -181,7 +181,10 @@ class AckFilter:
         del self._out[:n]
         return chunk
 
-    def feed(self, data: bytes) -> None:
+    def feed(self, data: bytes) -> bool:
+        """Classify ``data``; True if there are bytes for wsproto."""
+        if not self._buf and not self._through and self._whole_short_message(data):
+            return bool(self._out)  # the common case: one read, one acknowledgement
         buf = self._buf
         buf += data
         while buf:
@@ -192,23 +195,35 @@ class AckFilter:
                 self._through -= k
                 continue
             if len(buf) < 2:
-                return
+                break
             length = buf[1] & 0x7F
             masked = buf[1] & 0x80
             head = 2 + (2 if length == 126 else 8 if length == 127 else 0) + (4 if masked else 0)
             if len(buf) < head:
-                return
+                break
             if length == 126:
                 length = int.from_bytes(buf[2:4], "big")
             elif length == 127:
                 length = int.from_bytes(buf[2:10], "big")
             if self.handlers and buf[0] == 0x81 and masked and length <= self.MAX_ACK:  # FIN, text
                 if len(buf) < head + length:
-                    return  # wait for the whole message
+                    break  # wait for the whole message
                 if self._take(_unmask(buf[head - 4:head], buf[head:head + length])):
                     del buf[:head + length]
                     continue
             self._through = head + length
+        return bool(self._out)
+
+    def _whole_short_message(self, data: bytes) -> bool:
+        """If ``data`` is exactly one short masked text message: taken by a handler, or kept."""
+        if len(data) < 6 or data[0] != 0x81 or not self.handlers:
+            return False
+        length = data[1] ^ 0x80  # masked, one-byte length
+        if length > self.MAX_ACK or len(data) != 6 + length:
+            return False
+        if not self._take(_unmask(data[2:6], data[6:])):
+            self._out += data
+        return True
 
     def _take(self, message: bytes) -> bool:
         for prefix, handler in tuple(self.handlers.items()):  # a channel may add one meanwhile
@@ -353,8 +368,7 @@ class _Reader:
             except InterruptedError:
                 continue
             for fd, _ in events:
-                with self._lock:
-                    sock = self._socks.get(fd)
+                sock = self._socks.get(fd)  # a dict read is atomic: no lock per message
                 if sock is None:
                     continue
                 try:
@@ -365,6 +379,9 @@ class _Reader:
                     more = False
                 if not more:
                     self.remove(sock)  # end of input: simple-websocket's thread closes it
+            if events:
+                idle_since = None
+                continue
             with self._lock:
                 if self._socks:
                     idle_since = None

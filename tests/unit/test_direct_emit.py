@@ -29,7 +29,7 @@ def client_frames():
     return frames
 
 
-@pytest.mark.parametrize("chunk", [1, 7, 4096, 10**6])
+@pytest.mark.parametrize("chunk", [1, 7, 4096, 10**6, "one message per read"])
 def test_ack_filter_takes_only_its_acknowledgements_and_keeps_every_other_byte(chunk):
     taken = []
 
@@ -45,8 +45,10 @@ def test_ack_filter_takes_only_its_acknowledgements_and_keeps_every_other_byte(c
     frames = client_frames()
     stream = b"".join(frame for frame, _ in frames)
     out = bytearray()
-    for i in range(0, len(stream), chunk):
-        f.feed(stream[i:i + chunk])
+    reads = ([frame for frame, _ in frames] if isinstance(chunk, str)
+             else [stream[i:i + chunk] for i in range(0, len(stream), chunk)])
+    for data in reads:
+        assert f.feed(data) == f.ready
         while f.ready:
             out += f.take(4096)
     assert bytes(out) == b"".join(frame for frame, take in frames if not take)
