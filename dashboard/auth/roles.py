@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from typing import Iterable
 
-from sqlalchemy import delete, insert, select
+from sqlalchemy import bindparam, delete, insert, select
 
 from ..storage import Database
 from ..storage.schema import permission_seeds, role_permissions, roles, users
@@ -68,11 +68,12 @@ def role_exists(db: Database, name: str) -> bool:
         return conn.execute(select(roles.c.name).where(roles.c.name == name)).first() is not None
 
 
+_PERMISSIONS_OF = select(role_permissions.c.permission).where(role_permissions.c.role == bindparam("role"))
+
+
 def permissions_of(db: Database, role: str) -> frozenset[str]:
     with db.read() as conn:
-        return frozenset(conn.execute(
-            select(role_permissions.c.permission).where(role_permissions.c.role == role)
-        ).scalars())
+        return frozenset(conn.execute(_PERMISSIONS_OF, {"role": role}).scalars())
 
 
 def create_role(db: Database, name: str, description: str = "") -> None:

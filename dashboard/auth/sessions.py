@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import secrets
 
-from sqlalchemy import select, update
+from sqlalchemy import bindparam, select, update
 
 from ..storage import Database
 from ..storage.database import now
@@ -23,15 +23,17 @@ def create(db: Database, user_id: int, lifetime_s: float, ip: str = "") -> str:
     return sid
 
 
+_BY_ID = (  # built once: every request and event of a logged-in user loads its session
+    select(sessions, users.c.name, users.c.display_name, users.c.role)
+    .join(users, users.c.id == sessions.c.user_id)
+    .where(sessions.c.id == bindparam("sid"))
+)
+
+
 def load(db: Database, sid: str) -> dict | None:
     """The live session joined with its user, or None when unknown, revoked or expired."""
-    query = (
-        select(sessions, users.c.name, users.c.display_name, users.c.role)
-        .join(users, users.c.id == sessions.c.user_id)
-        .where(sessions.c.id == sid)
-    )
     with db.read() as conn:
-        row = conn.execute(query).mappings().first()
+        row = conn.execute(_BY_ID, {"sid": sid}).mappings().first()
     if row is None or row["revoked"] or row["expires_at"] < now():
         return None
     return dict(row)

@@ -8,7 +8,7 @@ import hashlib
 import hmac
 import secrets
 
-from sqlalchemy import select, update
+from sqlalchemy import bindparam, select, update
 
 from ..storage import Database
 from ..storage.database import now
@@ -16,6 +16,12 @@ from ..storage.schema import api_tokens, users
 from . import roles
 
 PREFIX = "rdt_"
+# Built once: every request and event with a token resolves it, and building is half the cost.
+_BY_ID = (
+    select(api_tokens, users.c.name.label("user"), users.c.display_name, users.c.role.label("user_role"))
+    .join(users, users.c.id == api_tokens.c.user_id)
+    .where(api_tokens.c.id == bindparam("token_id"))
+)
 
 
 class TokenError(ValueError):
@@ -89,14 +95,8 @@ def resolve(db: Database, token: str) -> dict | None:
     token_id, _, secret = token[len(PREFIX):].partition("_")
     if not token_id or not secret:
         return None
-    query = (
-        select(api_tokens, users.c.name.label("user"), users.c.display_name,
-               users.c.role.label("user_role"))
-        .join(users, users.c.id == api_tokens.c.user_id)
-        .where(api_tokens.c.id == token_id)
-    )
     with db.read() as conn:
-        row = conn.execute(query).mappings().first()
+        row = conn.execute(_BY_ID, {"token_id": token_id}).mappings().first()
     if row is None or not hmac.compare_digest(row["secret_hash"], _digest(secret)):
         return None
     if row["revoked_at"] is not None or (row["expires_at"] is not None and row["expires_at"] < now()):
