@@ -22,7 +22,7 @@ from dashboard.api import BinaryEvent, Channel, still_valid
 from .pacing import INLINE_MAX, FramePacer, send_from_link_thread
 
 POLL_S = 0.004  # how often watchers owed a frame (busy socket, rate cap) are looked at again
-IDLE_S = 0.5
+IDLE_S = 2.0  # the longest sleep (the app may be gone); otherwise until the next deadline
 INLINE_WATCHERS = INLINE_MAX
 ACK_TIMEOUT_S = 2.0  # a lost acknowledgement must not stall a watcher forever
 RECHECK_S = 2.0  # each watcher's credentials are re-checked this often
@@ -105,23 +105,26 @@ class SocketFanout:
         return verdict
 
     def _run(self) -> None:
-        owed = False
+        owed, due = False, 0.0
         while True:
-            self._wakeup.wait(POLL_S if owed else IDLE_S)
+            # no wake-ups but for work: a frame the link thread could not send, a new watcher, an
+            # acknowledgement behind a newer frame, or the next credential re-check or ack timeout
+            self._wakeup.wait(POLL_S if owed else min(max(due - time.monotonic(), POLL_S), IDLE_S))
             self._wakeup.clear()
             app = self._app()
             if app is None:
                 return
             with self._round:
                 now = time.monotonic()
-                owed = self._tidy(app, now)
+                owed, due = self._tidy(app, now)
                 owed = self._send_newest(now) or owed
             del app
 
-    def _tidy(self, app, now: float) -> bool:
+    def _tidy(self, app, now: float) -> tuple[bool, float]:
         """End watchers that stopped, closed or lost the permission; send more of partly sent
-        frames; give up on lost acknowledgements. True while a partly sent frame is going out."""
-        owed = False
+        frames; give up on lost acknowledgements. True while a partly sent frame is going out;
+        and when the next re-check or acknowledgement timeout falls due."""
+        owed, due = False, now + IDLE_S
         with self._lock:
             watchers = list(self.watchers)
         for w in watchers:
@@ -136,7 +139,8 @@ class SocketFanout:
             if not w.ready and now - w.sent_at > ACK_TIMEOUT_S:
                 w.channel.forget(w.ack_id)
                 w.ready = True
-        return owed
+            due = min(due, w.checked_at + RECHECK_S, due if w.ready else w.sent_at + ACK_TIMEOUT_S)
+        return owed, due
 
     def _send_newest(self, now: float) -> bool:
         """Send the newest frame to every watcher ready for it; True if one is still owed it
