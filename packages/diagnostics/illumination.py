@@ -5,7 +5,7 @@ too_bright or unstable."""
 
 from __future__ import annotations
 
-import statistics
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -54,6 +54,12 @@ def analyse_gray(gray: np.ndarray, stamp: float = 0.0, th: Thresholds = Threshol
     return Sample(round(mean, 2), round(under, 4), round(over, 4), [round(float(x), 4) for x in coarse], stamp)
 
 
+def _pstdev(values: list[float]) -> float:
+    """Population standard deviation in floats (statistics.pstdev is exact, and 20x slower)."""
+    mean = sum(values) / len(values)
+    return math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
+
+
 @dataclass
 class IlluminationMonitor:
     """Keeps the recent samples of one camera and gives the verdict."""
@@ -70,7 +76,7 @@ class IlluminationMonitor:
             return {"verdict": "unknown", "reason": "no frame sampled yet"}
         last = self.samples[-1]
         window = list(self.samples)[-th.window:]
-        std = statistics.pstdev(s.mean for s in window) if len(window) >= 5 else 0.0
+        std = _pstdev([s.mean for s in window]) if len(window) >= 5 else 0.0
         if std > th.unstable_std:
             verdict, reason = "unstable", f"luminance varies by {std:.1f} (std over {len(window)} samples)"
         elif last.mean < th.dark_mean or last.under > th.max_under:
