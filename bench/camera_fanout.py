@@ -344,9 +344,11 @@ def main() -> int:
         try:
             stack = Stack(Path(tmp))
             fox = FoxglovePeer(stack) if "foxglove" in args.transports else None
+            kinds = args.transports.split(",")
             for run in range(args.repeat):  # whole matrices in turn: drift affects every transport alike
+                order = kinds[run % len(kinds):] + kinds[:run % len(kinds)]  # and each goes first in turn
                 for n in counts:
-                    for kind in args.transports.split(","):
+                    for kind in order:
                         r = {"run": run, **asyncio.run(run_case(kind, n, args.seconds, stack, fox))}
                         print(json.dumps(r), flush=True)
                         results.append(r)
