@@ -5,7 +5,7 @@ MJPEG and over Socket.IO, and in the same run the foxglove-sdk WebSocket server 
 same frames. Plus two slow-viewer cases beside 10 normal viewers. Loopback only, bounded in
 count and time. Needs: pip install -e '.[bench]'.
 
-    scripts/netns-run python bench/camera_fanout.py --viewers 1,10,50,200 --seconds 6 --slow --repeat 3
+    scripts/netns-run .venv/bin/python bench/camera_fanout.py --viewers 1,10,50,200 --seconds 6 --slow --repeat 3
 
 (--slow shapes loopback with tc, so it runs in a private network namespace.)
 """
