@@ -7,8 +7,9 @@ HOST   ?= 127.0.0.1
 PORT   ?= 8000
 PYTEST_ARGS ?=
 # Debian packages the test suite drives for real: a browser, a Docker engine, the VNC desktop
-# stack, and what building code-server's native modules needs.
-TEST_DEBS := chromium docker.io xvfb x11vnc websockify novnc \
+# stack, ip/tc for the private network namespaces (scripts/netns-run), and what building
+# code-server's native modules needs.
+TEST_DEBS := chromium docker.io xvfb x11vnc websockify novnc iproute2 \
 	build-essential pkg-config libkrb5-dev libx11-dev libxkbfile-dev libsecret-1-dev ripgrep
 CODE_SERVER_VERSION ?= 4.100.3
 CODE_SERVER := .tools/code-server/bin/code-server
