@@ -136,9 +136,11 @@ async def mjpeg_viewer(viewer: Viewer, port: int, token: str, stop: asyncio.Even
         writer.close()
 
 
-def in_private_netns() -> bool:
-    """Only a loopback interface here: the private network namespace of scripts/netns-run."""
-    return [name for _, name in socket.if_nameindex()] == ["lo"]
+def require_private_netns() -> None:
+    """Only a loopback interface here (the private network namespace of scripts/netns-run), or
+    exit: the weak-link case changes the loopback interface."""
+    if [name for _, name in socket.if_nameindex()] != ["lo"]:
+        sys.exit("--slow shapes loopback with tc for its weak-link case: run under scripts/netns-run")
 
 
 class WeakLink:
@@ -147,8 +149,7 @@ class WeakLink:
     private network namespace: this changes the loopback interface."""
 
     def __init__(self, port: int, rate: str = "3mbit"):
-        if not in_private_netns():
-            sys.exit("the weak-link case shapes loopback with tc: run the bench under scripts/netns-run")
+        require_private_netns()
         self._tc("qdisc", "add", "dev", "lo", "root", "handle", "1:", "htb")  # unclassified: not shaped
         self._tc("class", "add", "dev", "lo", "parent", "1:", "classid", "1:1", "htb", "rate", rate, "ceil", rate)
         self._tc("filter", "add", "dev", "lo", "parent", "1:", "protocol", "ip", "prio", "1", "u32",
@@ -334,8 +335,8 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "out" / "camera_fanout.json")
     args = ap.parse_args()
     counts = [int(x) for x in args.viewers.split(",") if x]  # "": only the slow-viewer cases
-    if args.slow and not in_private_netns():
-        sys.exit("--slow shapes loopback with tc for its weak-link case: run under scripts/netns-run")
+    if args.slow:
+        require_private_netns()  # now, not ten minutes in
     if max(counts, default=0) > MAX_VIEWERS or args.seconds > MAX_SECONDS or not 1 <= args.repeat <= 5:
         sys.exit(f"bounded: at most {MAX_VIEWERS} viewers, {MAX_SECONDS} s per case and 5 repeats")
     results = []

@@ -139,7 +139,9 @@ class SocketFanout:
             if not w.ready and now - w.sent_at > ACK_TIMEOUT_S:
                 w.channel.forget(w.ack_id)
                 w.ready = True
-            due = min(due, w.checked_at + RECHECK_S, due if w.ready else w.sent_at + ACK_TIMEOUT_S)
+            due = min(due, w.checked_at + RECHECK_S)
+            if not w.ready:
+                due = min(due, w.sent_at + ACK_TIMEOUT_S)
         return owed, due
 
     def _send_newest(self, now: float) -> bool:

@@ -61,7 +61,7 @@ class Session:
         self.rate = TokenBucket(MESSAGE_RATE, MESSAGE_RATE)
         self.drive_rate = TokenBucket(DRIVE_RATE, DRIVE_RATE / 2)
         self.refused = 0
-        self.task: asyncio.Task | None = None  # the connection handler running this session
+        self.task: asyncio.Task | None = None  # the task in run()
 
     # -- outgoing -------------------------------------------------------------------------------
     def send(self, msg) -> None:
@@ -101,6 +101,7 @@ class Session:
 
     # -- incoming -------------------------------------------------------------------------------
     async def run(self) -> None:
+        self.task = asyncio.current_task()  # so the agent's stop can wait for this session to end
         peer = self.writer.get_extra_info("peername") or "unix"
         sock = self.writer.get_extra_info("socket")
         if sock is not None:
@@ -250,7 +251,6 @@ async def serve(agent: "Agent", address: str, tls: ssl.SSLContext | None = None)
 
     async def handle(reader, writer):
         session = Session(agent, reader, writer)
-        session.task = asyncio.current_task()  # so the agent's stop can wait for it to end
         agent.sessions.add(session)
         await session.run()
 
