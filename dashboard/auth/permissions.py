@@ -48,11 +48,21 @@ def check(permission: str, principal=None, *, recent: bool = True) -> None:
         raise Unauthenticated("log in or send an API token", permission)
     if not principal.can(permission):
         raise AccessDenied(f"this needs the permission {permission!r}", permission)
-    st = state()
-    if recent and permission in st.registry.dangerous_permissions and principal.kind == "session":
-        window = st.core_settings().reauth_minutes * 60
-        if principal.auth_at is None or now() - principal.auth_at > window:
-            raise ReauthRequired("confirm your password to continue", permission)
+    if recent and permission in state().registry.dangerous_permissions:
+        check_recent_login(principal, permission)
+
+
+def check_recent_login(principal=None, permission: str | None = None) -> None:
+    """Raise unless a browser session's login is within the re-authentication window. Tokens
+    and embed grants carry no login time: what they may do was fixed when they were made."""
+    from ..state import state
+
+    principal = principal if principal is not None else current_user
+    if getattr(principal, "kind", None) != "session":
+        return
+    window = state().core_settings().reauth_minutes * 60
+    if principal.auth_at is None or now() - principal.auth_at > window:
+        raise ReauthRequired("confirm your password to continue", permission)
 
 
 def in_socketio_event() -> bool:

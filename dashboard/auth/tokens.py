@@ -48,6 +48,15 @@ def create(db: Database, user_id: int, role: str, name: str = "", ttl_s: float |
     return f"{PREFIX}{token_id}_{secret}", get(db, token_id)
 
 
+def beyond(principal, db: Database, role: str) -> list[str]:
+    """The permissions of ``role`` that ``principal`` does not hold: a token made by someone
+    may never do more than they may (another token cannot mint a wider one)."""
+    wanted = roles.permissions_of(db, role)
+    if roles.ALL in wanted:
+        return [] if principal.can(roles.ALL) else [roles.ALL]
+    return sorted(p for p in wanted if not principal.can(p))
+
+
 def get(db: Database, token_id: str) -> dict | None:
     query = (
         select(api_tokens.c.id, api_tokens.c.name, api_tokens.c.role, api_tokens.c.created_at,

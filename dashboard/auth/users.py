@@ -33,12 +33,22 @@ def validate_name(name: str) -> str:
     return name
 
 
+def check_new_account(name: str, password: str) -> None:
+    """Raise ``UserError`` if this name or password could not make an account (before using up
+    something single-use for it, like the setup link)."""
+    validate_name(name)
+    try:
+        passwords.check_policy(password, (name,))
+    except passwords.PasswordPolicyError as exc:
+        raise UserError(str(exc)) from exc
+
+
 def create_user(db: Database, name: str, password: str, role: str, display_name: str = "") -> dict:
     validate_name(name)
     if not roles.role_exists(db, role):
         raise UserError(f"no role {role!r}")
     try:
-        password_hash = passwords.hash_password(password)
+        password_hash = passwords.hash_password(password, (name,))
     except passwords.PasswordPolicyError as exc:
         raise UserError(str(exc)) from exc
     with db.transaction() as conn:
@@ -107,7 +117,7 @@ def set_password(db: Database, name: str, password: str) -> None:
     """Changing a password ends every session of that user."""
     user = _require(db, name)
     try:
-        password_hash = passwords.hash_password(password)
+        password_hash = passwords.hash_password(password, (name,))
     except passwords.PasswordPolicyError as exc:
         raise UserError(str(exc)) from exc
     with db.transaction() as conn:

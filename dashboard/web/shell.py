@@ -103,17 +103,23 @@ def create_shell_blueprint(limiter) -> Blueprint:
         audit.record(st.db, current_user.name, "reauth", current_user.name, ip=client_ip())
         return redirect(safe_next(request.form.get("next")))
 
+    def setup_refused(response) -> bool:
+        return response.status_code in (400, 403)  # a wrong token counts: guessing is limited
+
+    def invalid_setup_link():
+        audit.record(state().db, "anonymous", "setup", ok=False, ip=client_ip())
+        return render_template("error.html", status=403, code="setup_link_invalid",
+                               message="This setup link is invalid, expired or already used. "
+                                       "Restart `dashboard serve` for a new one if no admin exists yet."), 403
+
     @bp.route("/setup", methods=["GET", "POST"])
     @public
-    @limiter.limit(login_limit, methods=["POST"], deduct_when=failed)
+    @limiter.limit(login_limit, deduct_when=setup_refused)
     def setup():
         st = state()
         token = request.values.get("token", "")
         if not setup_link.is_valid(st.db, token):
-            audit.record(st.db, "anonymous", "setup", ok=False, ip=client_ip())
-            return render_template("error.html", status=403, code="setup_link_invalid",
-                                   message="This setup link is invalid, expired or already used. "
-                                           "Restart `dashboard serve` for a new one if no admin exists yet."), 403
+            return invalid_setup_link()
         if request.method == "GET":
             return render_template("setup.html", token=token)
         name = request.form.get("username", "")[:64]
@@ -121,10 +127,17 @@ def create_shell_blueprint(limiter) -> Blueprint:
         if password != request.form.get("confirm", ""):
             return render_template("setup.html", token=token, username=name, error="The passwords differ."), 400
         try:
-            user = users.create_user(st.db, name, password, "admin", request.form.get("display_name", "")[:128])
+            users.check_new_account(name, password)
         except users.UserError as exc:
             return render_template("setup.html", token=token, username=name, error=str(exc)), 400
-        setup_link.consume(st.db)
+        claimed = setup_link.claim(st.db, token)  # of concurrent requests, one gets past here
+        if claimed is None:
+            return invalid_setup_link()
+        try:
+            user = users.create_user(st.db, name, password, "admin", request.form.get("display_name", "")[:128])
+        except users.UserError as exc:
+            setup_link.restore(st.db, claimed)
+            return render_template("setup.html", token=token, username=name, error=str(exc)), 400
         audit.record(st.db, user["name"], "setup", user["name"], ip=client_ip())
         start_session(user)
         return redirect(url_for("shell.home"))

@@ -344,9 +344,10 @@ def create_blueprint(package) -> ApiBlueprint:
     @api.post("/tokens", permission=P("own_tokens"), body=NewToken, response=CreatedToken, status=201,
               summary="Create an API token; the secret is in the response only")
     def create_token(body: NewToken):
-        from dashboard.auth.permissions import check
+        from dashboard.auth.permissions import check, check_recent_login
 
         st = state()
+        check_recent_login()  # a token outlives the login that made it, like a new password would
         owner = _user_or_404(body.user) if body.user else users.get_user(st.db, current_principal.name)
         if owner is None:
             raise ApiError(403, "forbidden", "this principal cannot own tokens")
@@ -354,6 +355,10 @@ def create_blueprint(package) -> ApiBlueprint:
             check(P("manage_tokens"))
         role = body.role or owner["role"]
         _role_must_exist(role)
+        missing = tokens.beyond(current_principal, st.db, role)
+        if missing:
+            raise ApiError(403, "forbidden", f"a token cannot carry more than you may do; role {role!r} "
+                                             f"needs {', '.join(missing)}")
         ttl = body.expires_in_days * 86400 if body.expires_in_days else None
         secret, info = tokens.create(st.db, owner["id"], role, body.name, ttl)
         _audit("token_create", info["id"], owner=owner["name"], role=role)
