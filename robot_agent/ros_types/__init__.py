@@ -1,0 +1,1 @@
+"""ROS message packages kept in the project, and the build of their typesupport."""
