@@ -5,16 +5,21 @@ service, and a service cannot set cookies under the dashboard's names."""
 from __future__ import annotations
 
 import http.client
+import re
 import threading
 from http.cookies import SimpleCookie
 from typing import Callable
+from urllib.parse import quote, unquote
 
 import simple_websocket
-from flask import Response, request, stream_with_context
+from flask import Response, abort, request, stream_with_context
 
 HOP_BY_HOP = {"connection", "keep-alive", "proxy-authenticate", "proxy-authorization", "te", "trailer",
               "transfer-encoding", "upgrade", "host", "content-length"}
 DASHBOARD_COOKIES = {"rd_session", "rd_embed", "session"}
+# What a client says about where it came from is not passed on; the proxy says it itself.
+CLIENT_FORWARDING = {"forwarded", "x-forwarded-for", "x-forwarded-host", "x-forwarded-port",
+                     "x-forwarded-proto", "x-forwarded-prefix", "x-real-ip"}
 CHUNK = 64 * 1024
 VALIDITY_CHECK_S = 0.5
 
@@ -37,20 +42,54 @@ def _request_headers() -> list[tuple[str, str]]:
     out = []
     for name, value in request.headers.items():
         low = name.lower()
-        if low in HOP_BY_HOP or low in ("cookie", "authorization") or low.startswith("sec-websocket"):
+        if (low in HOP_BY_HOP or low in CLIENT_FORWARDING or low in ("cookie", "authorization")
+                or low.startswith("sec-websocket")):
             continue
         out.append((name, value))
     cookies = _upstream_cookies()
     if cookies:
         out.append(("Cookie", cookies))
+    out.append(("X-Forwarded-For", request.remote_addr or ""))
     out.append(("X-Forwarded-Proto", request.scheme))
     out.append(("X-Forwarded-Prefix", request.script_root))
     return out
 
 
+def _as_sent(raw: bytes) -> str:
+    """Bytes a request line cannot carry (controls, spaces, non-ASCII) percent-encoded, all else
+    (existing escapes included) unchanged."""
+    return re.sub(rb"[^\x21-\x7e]", lambda m: b"%%%02X" % m.group()[0], raw).decode("ascii")
+
+
+def _raw_subpath(subpath: str) -> str:
+    """The sub-path as the client sent it, percent-encoding intact (``%2F`` stays ``%2F``, not a
+    ``/``). The route only sees it decoded; the server's raw request target has it as sent."""
+    raw = request.environ.get("RAW_URI") or request.environ.get("REQUEST_URI") or ""
+    path = raw.split("?", 1)[0]
+    if "://" in path:  # an absolute-form request target
+        path = "/" + path.split("://", 1)[1].partition("/")[2]
+    depth = request.path[: len(request.path) - len(subpath)].count("/")  # "/ide/echo/": 3
+    parts = path.split("/", depth)
+    tail = parts[depth] if len(parts) > depth else ""
+    if unquote(tail, errors="replace") == subpath:  # the same path the route was checked for
+        return _as_sent(tail.encode("latin-1"))
+    return quote(subpath, safe="/:@!$&'()*+,;=")
+
+
 def _target(subpath: str) -> str:
-    query = request.query_string.decode("latin-1")
-    return "/" + subpath + (f"?{query}" if query else "")
+    query = _as_sent(request.query_string)
+    return "/" + _raw_subpath(subpath) + (f"?{query}" if query else "")
+
+
+def _request_body() -> bytes | None:
+    if request.method in ("GET", "HEAD"):
+        return None
+    body = request.get_data()  # a Content-Length over the limit: 413 here
+    limit = request.max_content_length
+    if request.content_length is None and limit is not None and len(body) >= limit:
+        # Werkzeug ends a chunked body at the limit without an error: refuse it, never cut it.
+        abort(413, f"the request body is larger than the limit of {limit} bytes")
+    return body
 
 
 def _response_headers(upstream: http.client.HTTPResponse, prefix: str) -> list[tuple[str, str]]:
@@ -70,12 +109,12 @@ def _response_headers(upstream: http.client.HTTPResponse, prefix: str) -> list[t
 
 
 def forward_http(port: int, subpath: str, prefix: str, on_activity: Callable[[], None]) -> Response:
+    body = _request_body()
     conn = http.client.HTTPConnection("127.0.0.1", port, timeout=60)
-    body = request.get_data() if request.method not in ("GET", "HEAD") else None
     try:
         conn.request(request.method, _target(subpath), body=body, headers=dict(_request_headers()))
         upstream = conn.getresponse()
-    except OSError as exc:
+    except (OSError, http.client.HTTPException) as exc:
         conn.close()
         return Response(f"the service does not answer: {exc}", status=502, mimetype="text/plain")
 

@@ -186,3 +186,54 @@ def test_stopping_the_dashboard_stops_its_services(gateway):
     (pid, _created), = next(iter(records.values()))["groups"]
     gw.server.stop()
     assert wait_for(lambda: not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE, 10)
+
+
+def _raw_request(gw, s, target: bytes, method: bytes = b"GET", headers: bytes = b"", body: bytes = b""):
+    """One request written byte for byte on a socket (no client library re-quotes the target)."""
+    import http.client
+    import socket
+
+    with socket.create_connection((gw.server.host, gw.server.port), timeout=10) as sock:
+        sock.sendall(method + b" " + target + b" HTTP/1.1\r\nHost: " + gw.url[7:].encode()
+                     + b"\r\nCookie: " + gw.cookie_header(s).encode() + b"\r\nAccept: application/json\r\n"
+                     + b"Origin: " + gw.url.encode() + b"\r\nConnection: close\r\n" + headers + b"\r\n" + body)
+        resp = http.client.HTTPResponse(sock)
+        resp.begin()
+        return resp.status, resp.read()
+
+
+@pytest.mark.parametrize("sent, received", [
+    (b"My%20Notebook.ipynb", "/My%20Notebook.ipynb"),
+    (b"caf%C3%A9", "/caf%C3%A9"),
+    (b"nul%00byte", "/nul%00byte"),
+    (b"dir%2Fname/x%2fy", "/dir%2Fname/x%2fy"),  # an encoded slash stays encoded, in either case
+    (b"q?a=b%20c&d=%2F&e", "/q?a=b%20c&d=%2F&e"),
+])
+def test_encoded_paths_reach_the_service_as_sent(gateway, sent, received):
+    gw = gateway()
+    dev = gw.session("dev")
+    gw.start(dev, "echo")
+    status, body = _raw_request(gw, dev, b"/ide/echo/" + sent)
+    assert status == 200, body
+    assert json.loads(body)["path"] == received
+
+
+def test_uploads_are_whole_or_refused_and_forwarding_headers_are_the_proxys(gateway):
+    gw = gateway()
+    dev = gw.session("dev")
+    gw.start(dev, "echo")
+
+    def chunked(data: bytes, piece: int = 100_000) -> bytes:
+        parts = [b"%x\r\n%s\r\n" % (len(data[i:i + piece]), data[i:i + piece]) for i in range(0, len(data), piece)]
+        return b"".join(parts) + b"0\r\n\r\n"
+
+    small = b"x" * 300_000
+    status, body = _raw_request(gw, dev, b"/ide/echo/save", b"POST", b"Transfer-Encoding: chunked\r\n", chunked(small))
+    assert status == 200 and json.loads(body)["body"] == small.decode()
+    big = b"y" * (2 * 1024 * 1024)  # over max_request_bytes (1 MiB): never delivered cut short
+    status, body = _raw_request(gw, dev, b"/ide/echo/save", b"POST", b"Transfer-Encoding: chunked\r\n", chunked(big))
+    assert status == 413 and b"larger than the limit" in body
+    # The client's own X-Forwarded-For is not believed: the service is told the real peer.
+    got = dev.get(gw.url + "/ide/echo/who", headers={"X-Forwarded-For": "203.0.113.9", "Forwarded": "for=1.2.3.4"}).json()
+    headers = {k.lower(): v for k, v in got["headers"].items()}
+    assert headers["x-forwarded-for"] == "127.0.0.1" and "forwarded" not in headers
