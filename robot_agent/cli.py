@@ -7,10 +7,11 @@ import asyncio
 import logging
 import ssl
 import sys
+import time
 from pathlib import Path
 
 from .safety import Limits
-from .tokens import read_or_create
+from robot_link.tokens import read_or_create
 
 
 def parser() -> argparse.ArgumentParser:
@@ -27,6 +28,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="sim: random seed (noise)")
     p.add_argument("--fps", type=float, default=30, help="sim: camera frames per second")
     p.add_argument("--jpeg-quality", type=int, default=80, help="sim: camera JPEG quality (1-100)")
+    p.add_argument("--lab", type=int, metavar="N", help="sim: a lab of N robots in one world: ROBOT, ROBOT2, ..., ROBOTN")
+    p.add_argument("--robots", metavar="A,B,...", help="sim: a lab of these robots in one world")
+    p.add_argument("--pose-hz", type=float, default=20, help="sim: localization poses per second (10-100)")
+    p.add_argument("--pose-noise", type=float, default=0.005, help="sim: localization noise, std of x and y (m)")
+    p.add_argument("--pose-noise-yaw", type=float, default=0.01, help="sim: localization noise, std of yaw (rad)")
     p.add_argument("--deadman", type=float, default=0.5, help="seconds without a command before stopping (max 1)")
     p.add_argument("--max-speed", type=float, default=0.7, help="m/s")
     p.add_argument("--max-turn", type=float, default=8.0, help="rad/s")
@@ -42,24 +48,47 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def make_sim_backends(args, names: list[str]) -> list:
+    """One SimBackend per robot, all views on one SimLab."""
+    from .backends.sim.backend import SimBackend
+    from .backends.sim.lab import SimLab
+    from .backends.sim.world import load_map
+
+    if not 1 <= args.jpeg_quality <= 100:
+        raise ValueError("--jpeg-quality must be between 1 and 100")
+    lab = SimLab(load_map(args.map), names, seed=args.seed, pose_noise_xy=args.pose_noise,
+                 pose_noise_yaw=args.pose_noise_yaw)
+    backends = [SimBackend(name, lab=lab, seed=args.seed, fps=args.fps, pose_hz=args.pose_hz) for name in names]
+    for backend in backends:
+        backend.camera.quality = args.jpeg_quality
+    return backends
+
+
 def make_backend(args):
     if args.backend == "sim":
-        from .backends.sim.backend import SimBackend
-        from .backends.sim.world import load_map
-
-        if not 1 <= args.jpeg_quality <= 100:
-            raise ValueError("--jpeg-quality must be between 1 and 100")
-        backend = SimBackend(args.robot, load_map(args.map), seed=args.seed, fps=args.fps)
-        backend.camera.quality = args.jpeg_quality
-        return backend
+        return make_sim_backends(args, [args.robot])[0]
     from .backends.ros import RosBackend, RosTopics
 
     return RosBackend(args.robot, RosTopics(args.ros_camera_topic, args.ros_cmd_topic, args.ros_cmd_type))
 
 
+def make_agent(backend, token: str, limits: Limits):
+    """An Agent for the backend, with the backend's events (collisions, lights) on its link."""
+    from robot_link.protocol import Event
+
+    from .agent import Agent
+    from .safety import Safety
+
+    agent = Agent(backend, token, Safety(limits))
+    backend.set_event_sink(lambda name, data: agent.broadcast(Event(name=name, at=time.time(), data=data)))
+    return agent
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if args.lab is not None or args.robots is not None:
+        return main_lab(args)
     listen = args.listen or ([] if args.aido_fifos else ["unix:robot-agent.sock"])
     try:
         limits = Limits(max_v=args.max_speed, max_omega=args.max_turn, deadman_s=args.deadman)
@@ -83,10 +112,7 @@ def main(argv: list[str] | None = None) -> int:
               "For ROS 2: pip install 'robot-dashboard[ros]' (or rclpy from apt).", file=sys.stderr)
         return 2
 
-    from .agent import Agent
-    from .safety import Safety
-
-    agent = Agent(backend, token, Safety(limits))
+    agent = make_agent(backend, token, limits)
     extra = []
     if args.aido_fifos:
         from .aido.endpoint import AidoEndpoint
@@ -96,6 +122,49 @@ def main(argv: list[str] | None = None) -> int:
                                   seed=args.seed).run())
     print(f"robot-agent: link token in {token_file}", flush=True)
     asyncio.run(agent.run_forever(listen, tls, extra))
+    return 0
+
+
+def main_lab(args) -> int:
+    """A simulated lab: several robots in one world, each its own agent (docs/robot-agent.md)."""
+    from .backends.sim.lab_agents import for_robot, robot_names, run_agents
+
+    try:
+        if args.backend != "sim":
+            raise ValueError("--lab and --robots run simulated robots (--backend sim)")
+        names = robot_names(args.robot, args.lab, args.robots)
+        limits = Limits(max_v=args.max_speed, max_omega=args.max_turn, deadman_s=args.deadman)
+        templates = args.listen or ([] if args.aido_fifos else ["unix:{robot}.sock"])
+        listens = [[for_robot(a, name, k) for a in templates] for k, name in enumerate(names)]
+        token_files = []
+        for name, listen in zip(names, listens):
+            if args.token_file is not None:  # {robot} in it: a token per robot; else one for all
+                token_files.append(Path(str(args.token_file).replace("{robot}", name)))
+            else:
+                first_unix = next((a[5:] for a in listen if a.startswith("unix:")), f"{name}.sock")
+                token_files.append(Path(first_unix).with_suffix(".token"))
+        tokens = [read_or_create(f) for f in token_files]
+        tls = None
+        if args.tls_cert or args.tls_key:
+            if not (args.tls_cert and args.tls_key):
+                raise ValueError("--tls-cert and --tls-key go together")
+            tls = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+            tls.load_cert_chain(args.tls_cert, args.tls_key)
+        backends = make_sim_backends(args, names)
+    except (ValueError, OSError) as exc:
+        print(f"robot-agent: {exc}", file=sys.stderr)
+        return 2
+    agents = [make_agent(b, t, limits) for b, t in zip(backends, tokens)]
+    extra = []
+    if args.aido_fifos:  # one endpoint per robot: DIR/NAME-in, DIR/NAME-out
+        from .aido.endpoint import AidoEndpoint
+
+        extra = [AidoEndpoint(agent, args.aido_fifos, name, steps=args.aido_steps, episodes=args.aido_episodes,
+                              step_timeout=args.aido_timeout, seed=args.seed).run()
+                 for agent, name in zip(agents, names)]
+    for name, token_file in zip(names, token_files):
+        print(f"robot-agent: {name}: link token in {token_file}", flush=True)
+    asyncio.run(run_agents(agents, listens, tls, extra))
     return 0
 
 

@@ -6,7 +6,9 @@ from __future__ import annotations
 import time
 from typing import Any, Callable
 
-from .link.protocol import Data, encode
+from robot_link.protocol import Data, encode
+
+READ_DEMAND_S = 2.0  # a read of a stream's latest value keeps the stream wanted this long
 
 
 class StreamHub:
@@ -16,6 +18,7 @@ class StreamHub:
         self._subscribers: dict[str, set] = {}  # stream -> sessions with .offer(stream, frame)
         self._listeners: list[Callable[[Data], None]] = []  # in-process consumers (AIDO)
         self.known: dict[str, str] = {}  # stream -> format
+        self._read_at: dict[str, float] = {}  # stream -> monotonic time of the last latest()
 
     def declare(self, stream: str, fmt: str) -> None:
         self.known[stream] = fmt
@@ -35,7 +38,15 @@ class StreamHub:
         return msg
 
     def latest(self, stream: str) -> Data | None:
+        self._read_at[stream] = time.monotonic()
         return self._latest.get(stream)
+
+    def wanted(self, stream: str) -> bool:
+        """Whether anyone consumes ``stream``: a subscribed session, an in-process listener, or a
+        reader of its latest value in the last READ_DEMAND_S (the AIDO endpoint polls). A
+        producer may skip work (rendering a camera) for a stream nobody wants."""
+        return bool(self._subscribers.get(stream) or self._listeners
+                    or time.monotonic() - self._read_at.get(stream, float("-inf")) < READ_DEMAND_S)
 
     def subscribe(self, stream: str, session) -> bool:
         if stream not in self.known:

@@ -9,6 +9,9 @@ from ..streams import StreamHub
 
 CAMERA_STREAM = "camera/front"
 TELEMETRY_STREAM = "telemetry"
+LOCALIZATION_STREAM = "localization"  # poses in the map frame, each with its time (docs/robot-agent.md)
+
+EventSink = Callable[[str, dict], None]
 
 
 class Backend(ABC):
@@ -16,6 +19,15 @@ class Backend(ABC):
 
     def __init__(self, robot: str):
         self.robot = robot
+        self._event_sink: EventSink | None = None
+
+    def set_event_sink(self, sink: EventSink) -> None:
+        """Where the backend's own events (a collision, a lights change) go: the agent's link."""
+        self._event_sink = sink
+
+    def emit(self, name: str, data: dict) -> None:
+        if self._event_sink is not None:
+            self._event_sink(name, data)
 
     @abstractmethod
     def describe(self) -> dict[str, Any]:

@@ -1,5 +1,7 @@
-"""The sim backend: a SimRobot on a Duckietown map, stepped in real time, with its camera
-(30 fps JPEG), telemetry (20 Hz) and controls (room illumination, camera pause, pose reset)."""
+"""The sim backend: one robot of a SimLab (a lab of its own unless given one), stepped in real
+time by the lab's clock, with its camera (30 fps JPEG), telemetry (20 Hz), localization (the
+lab's overhead poses, 20 Hz) and controls (lights, camera pause, placement). Streams are
+produced only while someone wants them."""
 
 from __future__ import annotations
 
@@ -9,61 +11,80 @@ import time
 from typing import Any
 
 from ...streams import StreamHub
-from ..base import CAMERA_STREAM, TELEMETRY_STREAM, Backend
+from ..base import CAMERA_STREAM, LOCALIZATION_STREAM, TELEMETRY_STREAM, Backend
 from .camera import Camera
-from .robot import MAX_WHEEL_SPEED, SimRobot
+from .lab import SimLab
+from .robot import MAX_WHEEL_SPEED
 from .world import DuckietownMap, load_map
 
-PHYSICS_DT = 0.01
 TELEMETRY_HZ = 20
+IDLE_POLL_S = 0.05  # how soon a stream nobody wanted starts once someone does
 
 
 class SimBackend(Backend):
     kind = "sim"
 
-    def __init__(self, robot: str, world: DuckietownMap | None = None, seed: int = 0, fps: float = 30):
+    def __init__(self, robot: str, world: DuckietownMap | None = None, seed: int = 0, fps: float = 30,
+                 lab: SimLab | None = None, pose_hz: float = 20):
         super().__init__(robot)
-        self.world = world or load_map("loop")
-        self.sim = SimRobot(self.world, seed=seed)
-        self.camera = Camera(self.world, seed=seed)
+        if not 10 <= pose_hz <= 100:
+            raise ValueError("the pose rate must be between 10 and 100 Hz")
+        self.lab = lab or SimLab(world or load_map("loop"), [robot], seed=seed)
+        if robot not in self.lab.robots:
+            raise ValueError(f"no robot {robot!r} in the lab")
+        self.world = self.lab.world
+        self.sim = self.lab.robots[robot]
+        self.camera = Camera(self.world, seed=seed + self.lab.names.index(robot))
         self.fps = fps
-        self.illumination = 1.0
+        self.pose_hz = pose_hz
         self.camera_paused = False
         self._tasks: list[asyncio.Task] = []
         self._hub: StreamHub | None = None
 
+    @property
+    def illumination(self) -> float:
+        return self.lab.lights.level
+
     def describe(self) -> dict[str, Any]:
         return {
             "name": self.robot, "type": "duckiebot", "backend": self.kind,
-            "capabilities": ["drive", "estop", "camera", "pose", "illumination", "leds"],
+            "capabilities": ["drive", "estop", "camera", "pose", "illumination", "leds", "localization",
+                             "lights", "collisions", "placement"],
             "cameras": [{"id": "front", "stream": CAMERA_STREAM, "width": self.camera.width,
                          "height": self.camera.height, "fps": self.fps, "format": "jpeg"}],
             "sensors": ["tof", "imu", "wheel_encoders", "battery"],
-            "streams": {CAMERA_STREAM: "jpeg", TELEMETRY_STREAM: "map"},
+            "streams": {CAMERA_STREAM: "jpeg", TELEMETRY_STREAM: "map", LOCALIZATION_STREAM: "map"},
             "topics": [],
             "limits": {"max_wheel_speed": MAX_WHEEL_SPEED},
             "map": self.world.describe(),
+            "lab": {"robots": self.lab.names, "index": self.lab.names.index(self.robot),
+                    "localization": {"hz": self.pose_hz, "frame": "map",
+                                     "noise": dict(zip(("xy", "yaw"), self.lab.pose_noise))}},
         }
 
     async def start(self, hub: StreamHub) -> None:
         self._hub = hub
         hub.declare(CAMERA_STREAM, "jpeg")
         hub.declare(TELEMETRY_STREAM, "map")
-        self._tasks = [asyncio.create_task(self._physics()), asyncio.create_task(self._camera()),
-                       asyncio.create_task(self._telemetry())]
+        hub.declare(LOCALIZATION_STREAM, "map")
+        self.lab.attach(self.robot, self.emit)
+        self._tasks = [asyncio.create_task(self._camera()), asyncio.create_task(self._telemetry()),
+                       asyncio.create_task(self._localization())]
 
     async def stop(self) -> None:
         self.sim.stop_now()
         for task in self._tasks:
             task.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
+        await self.lab.detach(self.robot, self.emit)
 
     def apply_velocity(self, v: float, omega: float) -> None:
         self.sim.set_velocity(v, omega)
 
     def measured(self) -> dict[str, Any]:
         s = self.sim.state
-        return {"v": s.v, "omega": s.omega, "pose": {"x": s.x, "y": s.y, "yaw": s.yaw}}
+        return {"v": s.v, "omega": s.omega, "pose": {"x": s.x, "y": s.y, "yaw": s.yaw},
+                "collisions": self.lab.collisions(self.robot)}
 
     def set_leds(self, leds: dict[str, Any]) -> None:
         self.sim.state.leds = leds
@@ -75,17 +96,15 @@ class SimBackend(Backend):
         return self.sim.encoders()
 
     def calls(self):
-        return {"sim.set_illumination": self._set_illumination, "sim.pause_camera": self._pause_camera,
-                "sim.set_pose": self._set_pose}
+        lab = self.lab
+        return {"sim.set_illumination": lambda p: lab.set_lights(p.get("value")),
+                "lights.set": lambda p: lab.set_lights(p.get("level")), "lights.get": lambda p: lab.lights_state(),
+                "sim.pause_camera": self._pause_camera, "sim.set_pose": lambda p: lab.place({self.robot: p})[self.robot],
+                "sim.reset": lambda p: lab.reset([self.robot])[self.robot],
+                "lab.robots": lambda p: lab.describe(), "lab.place": lambda p: lab.place(p.get("poses")),
+                "lab.reset": lambda p: lab.reset()}
 
     # -- controls -------------------------------------------------------------------------------
-    def _set_illumination(self, params: dict) -> dict:
-        value = params.get("value")
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not 0 <= value <= 4:
-            raise ValueError("value must be a number between 0 (dark) and 4 (very bright); 1 is normal")
-        self.illumination = float(value)
-        return {"illumination": self.illumination}
-
     def _pause_camera(self, params: dict) -> dict:
         paused = params.get("paused", True)
         if not isinstance(paused, bool):
@@ -93,51 +112,50 @@ class SimBackend(Backend):
         self.camera_paused = paused
         return {"paused": paused}
 
-    def _set_pose(self, params: dict) -> dict:
-        try:
-            x, y, yaw = (float(params[k]) for k in ("x", "y", "yaw"))
-        except (KeyError, TypeError, ValueError):
-            raise ValueError("give x, y (metres) and yaw (radians)") from None
-        width, height = self.world.size_m
-        if not (0 <= x <= width and 0 <= y <= height and math.isfinite(yaw)):
-            raise ValueError("the pose must be inside the map")
-        s = self.sim.state
-        s.x, s.y, s.yaw = x, y, yaw
-        s.wheel_left = s.wheel_right = s.target_left = s.target_right = 0.0
-        return self.measured()["pose"]
-
-    # -- loops ----------------------------------------------------------------------------------
-    async def _physics(self) -> None:
-        next_t = time.monotonic()
-        while True:
-            self.sim.step(PHYSICS_DT)
-            next_t += PHYSICS_DT
-            await asyncio.sleep(max(0.0, next_t - time.monotonic()))
-
+    # -- loops: each produces only while its stream is wanted ------------------------------------
     async def _camera(self) -> None:
         period = 1.0 / self.fps
         next_t = time.monotonic()
         while True:
+            if self.camera_paused or not self._hub.wanted(CAMERA_STREAM):
+                await asyncio.sleep(IDLE_POLL_S)
+                next_t = time.monotonic()
+                continue
             next_t += period
-            if not self.camera_paused:
-                s = self.sim.state
-                stamp = time.time()
-                jpeg = await asyncio.to_thread(self._render, s.x, s.y, s.yaw, self.illumination)
-                self._hub.publish(CAMERA_STREAM, jpeg, stamp, "jpeg")
+            s = self.sim.state
+            stamp = time.time()
+            jpeg = await asyncio.to_thread(self._render, s.x, s.y, s.yaw, self.illumination,
+                                           self.lab.others(self.robot))
+            self._hub.publish(CAMERA_STREAM, jpeg, stamp, "jpeg")
             await asyncio.sleep(max(0.001, next_t - time.monotonic()))
 
-    def _render(self, x: float, y: float, yaw: float, illumination: float) -> bytes:
-        return self.camera.jpeg(self.camera.render(x, y, yaw, illumination))
+    def _render(self, x: float, y: float, yaw: float, illumination: float, others) -> bytes:
+        return self.camera.jpeg(self.camera.render(x, y, yaw, illumination, others))
 
     async def _telemetry(self) -> None:
         while True:
-            s = self.sim.state
-            self._hub.publish(TELEMETRY_STREAM, {
-                "pose": {"x": s.x, "y": s.y, "yaw": s.yaw},
-                "velocity": {"v": s.v, "omega": s.omega},
-                "wheels": {"left": s.wheel_left, "right": s.wheel_right},
-                "encoders": self.sim.encoders(), "tof": self.sim.tof_range(), "imu": self.sim.imu(),
-                "battery": {"percentage": round(s.battery, 2)}, "illumination": self.illumination,
-                "camera_paused": self.camera_paused, "sim_time": s.t,
-            }, time.time(), "map")
+            if self._hub.wanted(TELEMETRY_STREAM):
+                s = self.sim.state
+                self._hub.publish(TELEMETRY_STREAM, {
+                    "pose": {"x": s.x, "y": s.y, "yaw": s.yaw},
+                    "velocity": {"v": s.v, "omega": s.omega},
+                    "wheels": {"left": s.wheel_left, "right": s.wheel_right},
+                    "encoders": self.sim.encoders(), "tof": self.sim.tof_range(), "imu": self.sim.imu(),
+                    "battery": {"percentage": round(s.battery, 2)}, "illumination": self.illumination,
+                    "lights": self.illumination, "collisions": self.lab.collisions(self.robot),
+                    "camera_paused": self.camera_paused, "sim_time": s.t,
+                }, time.time(), "map")
             await asyncio.sleep(1 / TELEMETRY_HZ)
+
+    async def _localization(self) -> None:
+        period = 1.0 / self.pose_hz
+        next_t = time.monotonic()
+        while True:
+            if not self._hub.wanted(LOCALIZATION_STREAM):
+                await asyncio.sleep(IDLE_POLL_S)
+                next_t = time.monotonic()
+                continue
+            pose = self.lab.localize(self.robot)
+            self._hub.publish(LOCALIZATION_STREAM, pose, pose["t"], "map")
+            next_t += period
+            await asyncio.sleep(max(0.001, next_t - time.monotonic()))

@@ -18,6 +18,10 @@ MAX_WHEEL_SPEED = 0.7  # m/s at PWM 1
 MAX_WHEEL_ACCEL = 3.0  # m/s^2
 TOF_MAX = 1.2  # m
 ROBOT_RADIUS = 0.07  # m, for staying inside the map
+# The body, a box around the robot's origin (the middle of the wheel axle), as other robots'
+# cameras see it and as collisions are checked: a DB21 is about 18 x 13 cm and 12 cm tall.
+BODY_LENGTH, BODY_WIDTH, BODY_HEIGHT = 0.18, 0.13, 0.12
+BODY_BACK = 0.06  # m behind the axle; the rest is in front
 
 
 @dataclass
@@ -54,6 +58,25 @@ def wheels_for(v: float, omega: float) -> tuple[float, float]:
     return left, right
 
 
+def body_corners(x: float, y: float, yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    front, back, half = BODY_LENGTH - BODY_BACK, -BODY_BACK, BODY_WIDTH / 2
+    local = ((back, -half), (front, -half), (front, half), (back, half))
+    return np.array([(x + c * a - s * b, y + s * a + c * b) for a, b in local])
+
+
+def bodies_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two convex polygons (corners in order) overlap: the separating axis test."""
+    for poly in (a, b):
+        for k in range(len(poly)):
+            edge = poly[(k + 1) % len(poly)] - poly[k]
+            axis = (-edge[1], edge[0])
+            pa, pb = a @ axis, b @ axis
+            if pa.max() <= pb.min() or pb.max() <= pa.min():
+                return False
+    return True
+
+
 def velocity_for_pwm(left: float, right: float) -> tuple[float, float]:
     """Body velocity (v, omega) that wheel duty cycles in [-1, 1] ask for."""
     vl, vr = left * MAX_WHEEL_SPEED, right * MAX_WHEEL_SPEED
@@ -61,11 +84,24 @@ def velocity_for_pwm(left: float, right: float) -> tuple[float, float]:
 
 
 class SimRobot:
-    def __init__(self, world: DuckietownMap, seed: int = 0, noise: float = 0.01):
+    def __init__(self, world: DuckietownMap, seed: int = 0, noise: float = 0.01,
+                 pose: tuple[float, float, float] | None = None):
         self.world = world
         self.rng = np.random.default_rng(seed)
         self.noise = noise
-        self.state = RobotState(*world.start)
+        self.state = RobotState(*(pose or world.start))
+
+    def place(self, x: float, y: float, yaw: float) -> None:
+        """Put the robot down at a pose, standing still."""
+        s = self.state
+        s.x, s.y, s.yaw = x, y, math.atan2(math.sin(yaw), math.cos(yaw))
+        s.wheel_left = s.wheel_right = s.target_left = s.target_right = 0.0
+
+    def footprint(self, x: float | None = None, y: float | None = None, yaw: float | None = None) -> np.ndarray:
+        """The body's four ground corners (4 x 2, metres, counter-clockwise) at the robot's pose
+        or at the one given."""
+        s = self.state
+        return body_corners(s.x if x is None else x, s.y if y is None else y, s.yaw if yaw is None else yaw)
 
     def set_velocity(self, v: float, omega: float) -> None:
         self.state.target_left, self.state.target_right = wheels_for(v, omega)

@@ -7,7 +7,7 @@ points east, y north, in metres; the centre of tile (i, j) is ((i + .5) * ts, (j
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -25,7 +25,10 @@ _EDGES = {
 # the letter turns the tile counter-clockwise in the order E, N, W, S.
 _ORIENT_DEG = {"E": 0, "N": 90, "W": 180, "S": 270}
 _CCW = {"E": "N", "N": "W", "W": "S", "S": "E"}
-LANE_OFFSET = 0.376 / 2  # centre of the right lane from the tile's centre line, in tile units
+# Centre of the right lane from the tile's centre line, in tile units: the reference lane
+# geometry's go-straight runs at -0.22 (shared/reference/duckietown-maps-and-metrics.md), so
+# that placement agrees with the lane-following metrics.
+LANE_OFFSET = 0.22
 
 PX_PER_M = 200
 COLORS = {  # BGR
@@ -61,6 +64,7 @@ class DuckietownMap:
     tile_size: float
     tiles: list[list[Tile]]  # [row][col], row 0 at the top
     start: tuple[float, float, float]  # x, y, yaw
+    starts: list[tuple[float, float, float]] = field(default_factory=list)  # declared start poses, in order
 
     @property
     def n_rows(self) -> int:
@@ -83,6 +87,23 @@ class DuckietownMap:
     def drivable_at(self, x: float, y: float) -> bool:
         tile = self.tile_at(x, y)
         return tile is not None and tile.drivable
+
+    def start_poses(self, n: int) -> list[tuple[float, float, float]]:
+        """``n`` start poses for a lab: the map's declared starts, then the right lane of each
+        further straight tile (heading along its road), in reading order."""
+        poses = list(self.starts or [self.start])
+        for r, row in enumerate(self.tiles):
+            for c, t in enumerate(row):
+                if len(poses) >= n:
+                    return poses[:n]
+                if t.kind == "straight":
+                    heading = 0.0 if t.edges == {"W", "E"} else math.pi / 2
+                    pose = _lane_pose(self, c, r, heading)
+                    if all(math.hypot(pose[0] - p[0], pose[1] - p[1]) > self.tile_size / 2 for p in poses):
+                        poses.append(pose)
+        if len(poses) < n:
+            raise MapError(f"{self.name}: room for {len(poses)} robots (one per straight tile), not {n}")
+        return poses[:n]
 
     def describe(self) -> dict:
         return {"name": self.name, "tile_size": self.tile_size, "rows": self.n_rows, "cols": self.n_cols,
@@ -123,21 +144,38 @@ def parse_map(data, name: str = "map") -> DuckietownMap:
             parsed.append(Tile(kind, orient))
         rows.append(parsed)
     m = DuckietownMap(name, float(tile_size), rows, (0.0, 0.0, 0.0))
-    m.start = _start_pose(m, data.get("start"))
+    starts = data.get("starts", [])
+    if not isinstance(starts, list):
+        raise MapError(f"{name}: starts must be a list of {{tile: [column, row], heading_deg}}")
+    m.starts = [_start_pose(m, s, f"starts[{k}]") for k, s in enumerate(starts)]
+    if "start" in data:
+        m.start = _start_pose(m, data["start"], "start")
+    elif m.starts:
+        m.start = m.starts[0]
+    else:  # the first drivable tile, heading east
+        row, col = next(((r, c) for r, rw in enumerate(m.tiles) for c, t in enumerate(rw) if t.drivable), (0, 0))
+        m.start = _lane_pose(m, col, row, 0.0)
     return m
 
 
-def _start_pose(m: DuckietownMap, start) -> tuple[float, float, float]:
-    if isinstance(start, dict) and isinstance(start.get("tile"), list) and len(start["tile"]) == 2:
-        col, row = start["tile"]
-        heading = math.radians(float(start.get("heading_deg", 0)))
-    else:  # the first drivable tile, heading east
-        row, col = next(((r, c) for r, rw in enumerate(m.tiles) for c, t in enumerate(rw) if t.drivable), (0, 0))
-        heading = 0.0
+def _start_pose(m: DuckietownMap, start, where: str) -> tuple[float, float, float]:
+    tile = start.get("tile") if isinstance(start, dict) else None
+    heading = start.get("heading_deg", 0) if isinstance(start, dict) else None
+    if not (isinstance(tile, list) and len(tile) == 2 and all(isinstance(v, int) for v in tile)
+            and isinstance(heading, (int, float)) and not isinstance(heading, bool)):
+        raise MapError(f"{m.name}: {where} must be {{tile: [column, row], heading_deg: number}}")
+    col, row = tile
+    if not (0 <= col < m.n_cols and 0 <= row < m.n_rows and m.tiles[row][col].drivable):
+        raise MapError(f"{m.name}: {where}: tile [{col}, {row}] is not a drivable tile of the map")
+    return _lane_pose(m, col, row, math.radians(heading))
+
+
+def _lane_pose(m: DuckietownMap, col: int, row: int, heading: float) -> tuple[float, float, float]:
+    """The centre of the right lane of tile [col, row] for a robot heading ``heading``."""
     j = m.n_rows - 1 - row
     cx, cy = (col + 0.5) * m.tile_size, (j + 0.5) * m.tile_size
     off = LANE_OFFSET * m.tile_size  # right-hand lane: to the right of the heading
-    return cx + off * math.sin(heading), cy - off * math.cos(heading), heading
+    return cx + off * math.sin(heading), cy - off * math.cos(heading), math.atan2(math.sin(heading), math.cos(heading))
 
 
 # -- texture ------------------------------------------------------------------------------------
