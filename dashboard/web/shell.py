@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from flask import Blueprint, abort, current_app, redirect, render_template, request, url_for
+from flask import Blueprint, abort, current_app, redirect, render_template, request, session, url_for
 from flask_login import current_user, login_user, logout_user
 from sqlalchemy import text
 
@@ -32,6 +32,7 @@ def start_session(user: dict) -> None:
     st = state()
     lifetime = st.core_settings().session_hours * 3600
     sid = sessions.create(st.db, user["id"], lifetime, client_ip())
+    session.clear()  # nothing from before the login survives it: a new CSRF token too
     login_user(principal_from_sid(sid))
 
 

@@ -1,0 +1,124 @@
+"""What an adversarial run broke on the web side (issue 20): tokens minted past the
+re-authentication window, the setup link raced and guessed, weak passwords, CSRF tokens that
+outlive a login."""
+
+from __future__ import annotations
+
+import sqlite3
+import threading
+import time
+
+import pytest
+import requests
+from sqlalchemy import update
+
+from dashboard.auth import passwords, tokens, users
+from dashboard.storage.schema import sessions as sessions_table
+
+from helpers import PASSWORD, csrf_from, login
+
+
+def _age_logins(st, seconds: float) -> None:
+    with st.db.transaction() as conn:
+        conn.execute(update(sessions_table).values(auth_at=time.time() - seconds))
+
+
+def test_creating_a_token_needs_a_recent_login(app, st, logged_in):
+    client, csrf = logged_in("admin")
+    _age_logins(st, 3600)
+    before = len(tokens.list_tokens(st.db))
+    resp = client.post("/api/core/tokens", json={"name": "late", "role": "admin"}, headers={"X-CSRFToken": csrf})
+    assert resp.status_code == 401 and resp.json["error"]["code"] == "reauth_required"
+    assert len(tokens.list_tokens(st.db)) == before  # nothing was minted
+    assert client.post("/reauth", data={"password": PASSWORD, "csrf_token": csrf}).status_code == 302
+    made = client.post("/api/core/tokens", json={"name": "fresh", "role": "admin"}, headers={"X-CSRFToken": csrf})
+    assert made.status_code == 201
+    # ... and the token made then can do what the recent login could, no more
+    bearer = {"Authorization": f"Bearer {made.json['token']}"}
+    assert app.test_client().get("/api/core/users", headers=bearer).status_code == 200
+
+
+def test_a_token_never_carries_more_than_its_creator(app, st, accounts):
+    client = app.test_client()
+    admin = users.get_user(st.db, "admin")
+    narrow, _ = tokens.create(st.db, admin["id"], "operator", "narrow")  # an admin's operator-role token
+    minted = client.post("/api/core/tokens", json={"role": "admin"}, headers={"Authorization": f"Bearer {narrow}"})
+    assert minted.status_code == 403 and "cannot carry more" in minted.json["error"]["message"]
+    op = {"Authorization": f"Bearer {accounts['operator']}"}
+    for role in ("admin", "developer"):
+        wider = client.post("/api/core/tokens", json={"name": "wider", "role": role}, headers=op)
+        assert wider.status_code == 403 and "cannot carry more" in wider.json["error"]["message"]
+    assert client.post("/api/core/tokens", json={"name": "same", "role": "operator"}, headers=op).status_code == 201
+    assert {t["role"] for t in tokens.list_tokens(st.db) if t["user"] == "operator"} == {"operator"}
+    assert not any(t["role"] == "admin" and t["name"] != "test" for t in tokens.list_tokens(st.db))
+
+
+def test_logging_in_rotates_the_csrf_token(app, accounts):
+    client = app.test_client()
+    before = csrf_from(client.get("/login").get_data(as_text=True))
+    assert login(client, "admin").status_code == 302
+    after = csrf_from(client.get("/").get_data(as_text=True))
+    assert after != before
+    body = {"name": "fixated", "password": PASSWORD, "role": "viewer"}
+    stale = client.post("/api/core/users", json=body, headers={"X-CSRFToken": before})
+    assert stale.status_code == 400 and stale.json["error"]["code"] == "csrf_failed"
+    assert client.post("/api/core/users", json=body, headers={"X-CSRFToken": after}).status_code == 201
+
+
+@pytest.mark.parametrize("weak", ["password", " " * 8, "12345678", "abcdefgh", "87654321", "abcabcabc",
+                                  "Password1!", "qwertyuiop", "iloveyou", "robot-dashboard", "dashboard2026",
+                                  "newbie2026"])
+def test_common_and_trivial_passwords_are_refused(app, accounts, weak):
+    client = app.test_client()
+    admin = {"Authorization": f"Bearer {accounts['admin']}"}
+    resp = client.post("/api/core/users", json={"name": "newbie", "password": weak, "role": "viewer"}, headers=admin)
+    assert resp.status_code == 422, resp.json
+    assert "password" in resp.json["error"]["message"]
+
+
+def test_long_uncommon_passwords_are_accepted_without_composition_rules():
+    for fine in [PASSWORD, "all lowercase words here", "Tr0ub4dor&3x", "zq8 rn2 vk5"]:
+        passwords.check_policy(fine, ("newbie",))
+    assert "password" in passwords.blocklist() and len(passwords.blocklist()) > 100
+
+
+def _admins(server) -> int:
+    with sqlite3.connect(server.data_dir / "dashboard.db") as db:
+        return db.execute("SELECT count(*) FROM users WHERE role = 'admin'").fetchone()[0]
+
+
+def test_the_setup_link_makes_one_admin_under_concurrent_use(live_server):
+    server = live_server()
+    link = server.setup_url
+    racers = 6
+    forms = []
+    for i in range(racers):  # each racer has its own browser session and CSRF token
+        s = requests.Session()
+        forms.append((s, csrf_from(s.get(link, timeout=10).text)))
+    token = link.split("token=", 1)[1]
+    start = threading.Barrier(racers)
+    codes: list[int] = []
+
+    def race(i):
+        s, csrf = forms[i]
+        data = {"token": token, "username": f"root{i}", "password": PASSWORD, "confirm": PASSWORD,
+                "csrf_token": csrf}
+        start.wait()
+        codes.append(s.post(server.url + "/setup", data=data, allow_redirects=False, timeout=30).status_code)
+
+    threads = [threading.Thread(target=race, args=(i,)) for i in range(racers)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert sorted(codes) == [302] + [403] * (racers - 1), codes
+    assert _admins(server) == 1
+
+
+def test_guessing_the_setup_token_is_rate_limited(live_server):
+    server = live_server()
+    codes = [requests.get(f"{server.url}/setup?token=guess{i}", timeout=10).status_code for i in range(8)]
+    assert codes[:5] == [403] * 5 and set(codes[5:]) == {429}, codes
+    # while limited, even the right token waits: guessing it is no faster than the limit
+    assert requests.get(server.setup_url, timeout=10).status_code == 429
+    assert _admins(server) == 0
