@@ -18,6 +18,7 @@ WORKDIR /opt/robot-dashboard
 COPY pyproject.toml README.md ./
 COPY dashboard ./dashboard
 COPY robot_agent ./robot_agent
+COPY robot_link ./robot_link
 COPY packages ./packages
 COPY templates ./templates
 COPY static ./static

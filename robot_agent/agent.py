@@ -12,7 +12,7 @@ from typing import Any
 
 from .backends.base import Backend
 from .link import server as link_server
-from .link.protocol import Call, Event, Reply
+from robot_link.protocol import Call, Event, Reply
 from .safety import Decision, Safety
 from .streams import StreamHub
 
@@ -72,7 +72,7 @@ class Agent:
             return Reply(id=msg.id, error={"code": "failed", "message": f"{type(exc).__name__}: {exc}"})
 
     def health(self) -> dict[str, Any]:
-        from .health import host_health
+        from robot_link.host import host_health
 
         return {"host": host_health(), "battery": self.backend.battery()}
 

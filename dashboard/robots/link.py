@@ -17,10 +17,10 @@ import time
 from collections import deque
 from typing import Any, Callable
 
-from robot_agent.link.protocol import (VERSION, Call, ClearEStop, Data, Drive, DriveAck, EStop, Error, Event,
-                                       FrameReader, Hello, Ping, Pong, ProtocolError, Reply, Subscribe,
-                                       Unsubscribe, Welcome, decode_body, encode)
-from robot_agent.link.server import parse_listen
+from robot_link.addresses import parse_listen
+from robot_link.protocol import (VERSION, Call, ClearEStop, Data, Drive, DriveAck, EStop, Error, Event, FrameReader,
+                                 Hello, Ping, Pong, ProtocolError, Reply, Subscribe, Unsubscribe, Welcome,
+                                 decode_body, encode)
 
 log = logging.getLogger("dashboard.robots")
 PING_PERIOD = 1.0

@@ -39,6 +39,6 @@ class Robots:
 def read_token(path: Path | None) -> str | None:
     if path is None:
         return None
-    from robot_agent.tokens import read
+    from robot_link.tokens import read
 
     return read(path)

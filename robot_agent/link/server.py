@@ -18,8 +18,9 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .protocol import (VERSION, Ack, Call, ClearEStop, Drive, DriveAck, EStop, Error, FrameReader, Hello, Ping,
-                       Pong, ProtocolError, Subscribe, Unsubscribe, Welcome, decode_body, encode)
+from robot_link.addresses import parse_listen
+from robot_link.protocol import (VERSION, Ack, Call, ClearEStop, Drive, DriveAck, EStop, Error, FrameReader, Hello, Ping,
+                                 Pong, ProtocolError, Subscribe, Unsubscribe, Welcome, decode_body, encode)
 
 if TYPE_CHECKING:
     from ..agent import Agent
@@ -232,18 +233,6 @@ class Session:
             self.writer.transport.abort()
         except Exception:
             pass
-
-
-def parse_listen(address: str) -> tuple[str, str | tuple[str, int]]:
-    """``unix:/path`` or ``tcp:HOST:PORT`` -> ("unix", path) or ("tcp", (host, port))."""
-    kind, _, rest = address.partition(":")
-    if kind == "unix" and rest:
-        return "unix", rest
-    if kind == "tcp":
-        host, _, port = rest.rpartition(":")
-        if host and port.isdigit() and 0 < int(port) < 65536:
-            return "tcp", (host.strip("[]"), int(port))
-    raise ValueError(f"listen address must be unix:PATH or tcp:HOST:PORT, not {address!r}")
 
 
 async def serve(agent: "Agent", address: str, tls: ssl.SSLContext | None = None) -> asyncio.AbstractServer:

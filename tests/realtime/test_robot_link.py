@@ -8,7 +8,7 @@ import cbor2
 import pytest
 from helpers import wait_for
 
-from robot_agent.link.protocol import (Ack, Error, FrameReader, Hello, Ping, Subscribe, Welcome, decode_body,
+from robot_link.protocol import (Ack, Error, FrameReader, Hello, Ping, Subscribe, Welcome, decode_body,
                                        encode)
 
 

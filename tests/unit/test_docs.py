@@ -60,7 +60,7 @@ def test_example_package_is_the_one_the_docs_describe():
 
 def test_robot_agent_doc_lists_every_option_and_link_kind():
     from robot_agent.cli import parser
-    from robot_agent.link.protocol import KINDS
+    from robot_link.protocol import KINDS
 
     doc = text("robot-agent.md")
     options = [a.option_strings[-1] for a in parser()._actions if a.option_strings and a.dest != "help"]

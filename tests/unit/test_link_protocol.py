@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from helpers import ROOT
-from robot_agent.link.protocol import (MAX_FRAME, Data, Drive, FrameReader, ProtocolError, decode_body,
+from robot_link.protocol import (MAX_FRAME, Data, Drive, FrameReader, ProtocolError, decode_body,
                                        encode)
 
 
