@@ -5,6 +5,7 @@ BIN    := $(VENV)/bin
 DATA_DIR ?= .data
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
+ROBOTS ?= 1
 PYTEST_ARGS ?=
 # Debian packages the test suite drives for real: a browser, a Docker engine, the VNC desktop
 # stack, ip/tc for the private network namespaces (scripts/netns-run), and what building
@@ -17,7 +18,7 @@ CODE_SERVER := .tools/code-server/bin/code-server
 .PHONY: run test install install-test install-code-server vendor system-test-deps check-prereqs clean
 
 run: install
-	BIN=$(BIN) DATA_DIR=$(DATA_DIR) HOST=$(HOST) PORT=$(PORT) scripts/run-dev.sh
+	BIN=$(BIN) DATA_DIR=$(DATA_DIR) HOST=$(HOST) PORT=$(PORT) ROBOTS=$(ROBOTS) scripts/run-dev.sh
 
 test: install-test
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
