@@ -54,9 +54,13 @@ class SimLab:
         self._task: asyncio.Task | None = None
 
     # -- life cycle: the clock runs while any robot's backend is started -------------------------
+    def add_sink(self, robot: str, sink: EventSink) -> None:
+        """Where ``robot``'s events go (its collisions, the lights)."""
+        self._sinks[robot].append(sink)
+
     def attach(self, robot: str, sink: EventSink | None = None) -> None:
         if sink is not None:
-            self._sinks[robot].append(sink)
+            self.add_sink(robot, sink)
         self._users += 1
         if self._task is None:
             self._task = asyncio.get_running_loop().create_task(self._run())
