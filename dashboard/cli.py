@@ -45,7 +45,63 @@ def _fail(exc: Exception):
     raise click.ClickException(str(exc))
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+def _in_installation(package_id: str, command: click.Command) -> click.Command:
+    """A package's command with ``--data-dir``, run in that installation's app context with
+    the live package as ``ctx.obj`` (for groups: each of their commands)."""
+    if isinstance(command, click.Group):
+        for name, sub in list(command.commands.items()):
+            command.commands[name] = _in_installation(package_id, sub)
+        return command
+    callback = command.callback
+
+    def run(data_dir, **kwargs):
+        from .app import create_app
+        from .state import EXTENSION
+
+        app = create_app(_config(data_dir))
+        package = app.extensions[EXTENSION].registry.packages.get(package_id)
+        if package is None or not package.active:
+            raise click.ClickException(f"the package {package_id!r} is not active here"
+                                       + (f": {package.error}" if package is not None and package.error else ""))
+        with app.app_context():
+            click.get_current_context().obj = package
+            return callback(**kwargs)
+
+    command.callback = run
+    data_dir_option(command)  # click adds the option to a Command it decorates
+    return command
+
+
+def _package_commands() -> dict[str, click.Command]:
+    """What packages add to the command line (hook ``dashboard_cli_commands``); bundled and
+    installed packages, loaded without a web app."""
+    from .cms import loader
+    from .cms.registry import Registry
+
+    registry = Registry()
+    candidates, _ = loader.discover(None, safe_mode=False)
+    registry.load(candidates, {})
+    found: dict[str, click.Command] = {}
+    for pkg in registry.active():
+        try:
+            commands = registry.call(pkg, "dashboard_cli_commands") or []
+        except Exception as exc:  # a broken package must not break the command line
+            logging.getLogger("dashboard").warning("package %s: no commands: %s", pkg.id, exc)
+            continue
+        for command in commands:
+            found.setdefault(command.name, _in_installation(pkg.id, command))
+    return found
+
+
+class _WithPackageCommands(click.Group):
+    def list_commands(self, ctx):
+        return sorted(set(super().list_commands(ctx)) | set(_package_commands()))
+
+    def get_command(self, ctx, name):
+        return super().get_command(ctx, name) or _package_commands().get(name)
+
+
+@click.group(cls=_WithPackageCommands, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="robot-dashboard")
 def main():
     """robot-dashboard: the browser dashboard and IDE gateway for robots."""

@@ -15,6 +15,18 @@ def dashboard_settings_model(package):
 
 
 @hookspec
+def dashboard_settings_version(package):
+    """Return the version (an int, default 1) of this package's settings model. Raise it when
+    a change needs the stored values rewritten, and implement ``dashboard_settings_migrate``."""
+
+
+@hookspec
+def dashboard_settings_migrate(package, values, from_version):
+    """Return ``values`` (a dict, as stored at ``from_version``) rewritten for the current
+    version; called at load when the stored version is older. The result is then validated."""
+
+
+@hookspec
 def dashboard_migrations(package):
     """Return a list of ``dashboard.storage.Migration`` for this package's own tables."""
 
@@ -44,3 +56,11 @@ def dashboard_alerts(package):
 @hookspec
 def dashboard_shutdown(package):
     """Release what ``dashboard_setup`` acquired (threads, processes, connections)."""
+
+
+@hookspec
+def dashboard_cli_commands(package):
+    """Return click commands or groups to add to the ``dashboard`` command line (``dashboard
+    <name> ...``). The dashboard gives each of their commands a ``--data-dir`` option and runs it
+    inside that installation's app context, with the live ``Package`` as the click context's
+    ``obj`` (take it with ``@click.pass_obj``)."""

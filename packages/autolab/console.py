@@ -1,0 +1,100 @@
+"""The console: one lab's parts put together (definitions, agents, jobs, the lab, the runner)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+from .agents import AgentError, AgentSpec, make_spec
+from .definitions import BUNDLED_DIR, DefinitionsInvalid, Experiment, load_all
+from .jobs import JobError, Jobs
+from .lab import Lab
+from .labconfig import LabConfig, LabConfigError
+from .store import Store
+from .workflow import Runner
+
+log = logging.getLogger("dashboard.pkg.autolab")
+
+
+class Console:
+    def __init__(self, package):
+        self.package = package
+        self.store = Store(package.db)
+        self.lab_config = LabConfig(package.data_dir / "lab.toml")
+        self.lab = Lab(lambda: package.robots.links if package.robots else [])
+        self.jobs = Jobs(self.store, self.experiments, self.agents)
+        self.runner: Runner | None = None
+        self._lock_handle = None
+        self._cache: tuple[tuple, dict] | None = None
+
+    @property
+    def experiments_dir(self) -> Path:
+        return self.package.data_dir / "experiments"
+
+    # -- definitions ----------------------------------------------------------------------------
+    def experiments(self) -> dict[str, Experiment]:
+        """Bundled definitions and this lab's own (``<package data>/experiments/*.toml``);
+        read again when a file changes. Raises JobError (422) naming every bad file."""
+        folders = [BUNDLED_DIR, self.experiments_dir]
+        key = tuple((str(p), p.stat().st_mtime_ns) for f in folders if f.is_dir() for p in sorted(f.glob("*.toml")))
+        if self._cache is None or self._cache[0] != key:
+            try:
+                self._cache = (key, load_all(folders))
+            except DefinitionsInvalid as exc:
+                raise JobError(422, "invalid_definitions", "experiment definitions are invalid; none is loaded",
+                               details=exc.errors) from exc
+        return self._cache[1]
+
+    def experiments_error(self) -> list[str] | None:
+        try:
+            self.experiments()
+        except JobError as exc:
+            return exc.details
+        return None
+
+    # -- agents ---------------------------------------------------------------------------------
+    def agents(self) -> dict[str, AgentSpec]:
+        try:
+            found = self.lab_config.agents()
+        except LabConfigError as exc:
+            raise JobError(422, "invalid_lab_file", str(exc)) from exc
+        for row in self.store.agents():
+            if row["name"] not in found:
+                found[row["name"]] = make_spec(name=row["name"], kind=row["kind"], image=row["image"],
+                                               command=row["command"], env=row["env"], source="database")
+        return dict(sorted(found.items()))
+
+    def add_agent(self, name: str, image: str | None, command: list[str] | None, env: dict[str, str], by: str) -> AgentSpec:
+        if bool(image) == bool(command):
+            raise AgentError("give either --image IMAGE or -- COMMAND [ARGS...]")
+        spec = make_spec(name=name, kind="docker" if image else "command", image=image, command=command or None, env=env)
+        if name in self.agents():
+            raise AgentError(f"an agent {name!r} is already declared")
+        self.store.add_agent(spec.name, spec.kind, spec.image, spec.command, spec.env, by, time.time())
+        return spec
+
+    # -- running --------------------------------------------------------------------------------
+    def start_runner(self, lock_handle) -> None:
+        """Recover what a previous run left, then take jobs (only the process holding the lab's lock)."""
+        if lock_handle is None:
+            log.warning("another dashboard runs this lab's jobs; this one only shows them")
+            self.runner = False  # looked, and it is not ours
+            return
+        self._lock_handle = lock_handle
+        interrupted = self.jobs.recover()
+        if interrupted:
+            log.warning("jobs %s were interrupted by a restart: host-error; stopping the robots", interrupted)
+            from . import agents
+
+            agents.remove_containers(self.package.settings, None)
+            self.lab.stop_all_when_online()
+        self.runner = Runner(self.jobs, self.lab, lambda: self.package.settings, self.lab_config,
+                             self.package.data_dir)
+        self.runner.start()
+
+    def stop(self) -> None:
+        if self.runner:
+            self.runner.stop()
+        if self._lock_handle is not None:
+            self._lock_handle.close()
