@@ -89,7 +89,9 @@ class Console:
 
             agents.remove_containers(self.package.settings, None)
             self.lab.stop_all_when_online()
-        self.runner = Runner(self.jobs, self.lab, lambda: self.package.settings, self.lab_config,
+        from flask import current_app
+
+        self.runner = Runner(current_app.app_context(), self.jobs, self.lab, lambda: self.package.settings, self.lab_config,
                              self.package.data_dir)
         self.runner.start()
 

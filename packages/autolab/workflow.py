@@ -45,7 +45,8 @@ class EpisodeOutcome:
 class Runner:
     """Takes queued jobs one at a time and runs them in this lab."""
 
-    def __init__(self, jobs: Jobs, lab: Lab, settings, lab_config, data_dir: Path):
+    def __init__(self, app_context, jobs: Jobs, lab: Lab, settings, lab_config, data_dir: Path):
+        self.app_context = app_context  # the runner's thread works in it (settings, robots, database)
         self.jobs, self.lab, self._settings, self.lab_config = jobs, lab, settings, lab_config
         self.data_dir = data_dir
         self.confirmations: dict[int, threading.Event] = {}
@@ -67,6 +68,10 @@ class Runner:
             self._thread.join(timeout=10)
 
     def _loop(self) -> None:
+        with self.app_context:
+            self._take_jobs()
+
+    def _take_jobs(self) -> None:
         while not self._stop.is_set():
             job = self.jobs.next_job()
             if job is None:
