@@ -6,6 +6,7 @@ import asyncio
 import logging
 import signal
 import ssl
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -33,14 +34,24 @@ class Agent:
         self.servers: list[asyncio.AbstractServer] = []
         self.started_at = time.time()
         self._stop = asyncio.Event()
-        self._tasks: list[asyncio.Task] = []
         self._listen: list[str] = []
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._control: ControlLoop | None = None
 
     # -- link callbacks -------------------------------------------------------------------------
     def describe(self) -> dict[str, Any]:
         return {**self.backend.describe(), "agent_version": _version(), "started_at": self.started_at}
 
-    def drive(self, client: str, v: float, omega: float) -> Decision:
+    def drive(self, client: str, v: float, omega: float, sent: float | None = None) -> Decision:
+        """``sent``: when the client sent the command (this agent's clock, UNIX s), if it says.
+        A command that waited longer than the deadman (in a queue somewhere) is not applied,
+        unless it is a stop."""
+        age = None if sent is None else time.time() - sent
+        if age is not None and age > self.safety.limits.deadman_s and (v, omega) != (0, 0):
+            return Decision(0.0, 0.0, f"stale command ({age * 1000:.0f} ms old)")
+        blocked = self.backend.drive_blocked() if (v, omega) != (0, 0) else None
+        if blocked:  # e.g. nobody subscribes to the drive topic with its type: never "applied"
+            return Decision(0.0, 0.0, blocked)
         decision = self.safety.command(client, v, omega, time.monotonic())
         if decision.held is None:
             self.backend.apply_velocity(*self.safety.tick(time.monotonic()))
@@ -78,27 +89,34 @@ class Agent:
 
     def state(self) -> dict[str, Any]:
         return {"safety": self.safety.snapshot(), "measured": self.backend.measured(),
-                "clients": len(self.sessions)}
+                "clients": sum(1 for s in self.sessions if s.authenticated)}
 
     def broadcast(self, event: Event) -> None:
         for session in list(self.sessions):
-            session.send(event)
+            if session.authenticated:  # nothing for a connection before its welcome
+                session.send(event)
 
     def _safety_event(self, name: str, data: dict) -> None:
         log.info("safety: %s %s", name, data)
-        self.broadcast(Event(name=name, at=time.time(), data=data))
+        if name == "estop":  # the robot's own e-stop follows (it stops every publisher)
+            self.backend.on_estop(bool(data.get("engaged")), str(data.get("reason", "")))
+        event = Event(name=name, at=time.time(), data=data)
+        try:
+            in_loop = asyncio.get_running_loop() is self._loop
+        except RuntimeError:
+            in_loop = False
+        if in_loop or self._loop is None:
+            self.broadcast(event)
+        elif not self._loop.is_closed():  # the deadman fires on the control thread
+            self._loop.call_soon_threadsafe(self.broadcast, event)
 
     # -- life cycle -----------------------------------------------------------------------------
-    async def _control(self) -> None:
-        period = 1.0 / CONTROL_HZ
-        while True:
-            self.backend.apply_velocity(*self.safety.tick(time.monotonic()))
-            await asyncio.sleep(period)
-
     async def start(self, listen: list[str], tls: ssl.SSLContext | None = None) -> None:
         self._listen = list(listen)
+        self._loop = asyncio.get_running_loop()
         await self.backend.start(self.hub)
-        self._tasks.append(asyncio.create_task(self._control()))
+        self._control = ControlLoop(self.safety, self.backend)
+        self._control.start()
         for address in listen:
             kind, _ = link_server.parse_listen(address)
             self.servers.append(await link_server.serve(self, address, tls if kind == "tcp" else None))
@@ -107,10 +125,9 @@ class Agent:
     async def stop(self) -> None:
         """Stop the robot first, then everything else."""
         self.safety.stop_all()
+        if self._control is not None:
+            self._control.stop()
         self.backend.apply_velocity(0.0, 0.0)
-        for task in self._tasks:
-            task.cancel()
-        await asyncio.gather(*self._tasks, return_exceptions=True)
         for server in self.servers:
             server.close()
         for address in self._listen:
@@ -141,6 +158,34 @@ class Agent:
                 task.cancel()
             await asyncio.gather(*extra_tasks, return_exceptions=True)
             await self.stop()
+
+
+class ControlLoop:
+    """The safety's output to the backend, CONTROL_HZ times a second, on a thread of its own:
+    the deadman and the e-stop act on time whatever the link's event loop is busy with."""
+
+    def __init__(self, safety: Safety, backend: Backend):
+        self.safety, self.backend = safety, backend
+        self._stopped = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="control", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stopped.set()
+        self._thread.join(timeout=2)
+
+    def _run(self) -> None:
+        period = 1.0 / CONTROL_HZ
+        next_at = time.monotonic()
+        while not self._stopped.is_set():
+            try:
+                self.backend.apply_velocity(*self.safety.tick(time.monotonic()))
+            except Exception:  # a failing backend call must not end the deadman
+                log.exception("applying the velocity failed")
+            next_at = max(next_at + period, time.monotonic())
+            self._stopped.wait(next_at - time.monotonic())
 
 
 def _version() -> str:

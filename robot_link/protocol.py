@@ -113,6 +113,9 @@ class Drive(_Msg):
     seq: int
     v: Finite
     omega: Finite
+    # When the client sent it, on the agent's clock (UNIX s; the client's clock plus its estimate
+    # of the offset, from pings). A moving command older than the agent's deadman is not applied.
+    sent: Finite | None = Field(None, exclude_if=lambda value: value is None)
 
 
 class DriveAck(_Msg):

@@ -4,6 +4,10 @@ Each session has a small queue for replies and events and one latest-value slot 
 subscribed stream. Its writer sends control messages first, then the newest value of each
 stream; while the client is slow, newer frames replace older ones in the slot, so nothing
 piles up. A client whose control queue overflows (it never reads) is disconnected.
+
+Before a client has shown the token it costs the agent little: its first frame (the hello)
+may be at most HELLO_MAX bytes, and is refused by its length alone before its body is read;
+at most MAX_PENDING connections may be in the handshake at once, MAX_CLIENTS in all.
 """
 
 from __future__ import annotations
@@ -19,33 +23,24 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from robot_link.addresses import parse_listen
-from robot_link.protocol import (VERSION, Ack, Call, ClearEStop, Drive, DriveAck, EStop, Error, FrameReader, Hello, Ping,
-                                 Pong, ProtocolError, Subscribe, Unsubscribe, Welcome, decode_body, encode)
+from robot_link.protocol import (HEADER, VERSION, Ack, Call, ClearEStop, Drive, DriveAck, EStop, Error, FrameReader,
+                                 Hello, Ping, Pong, ProtocolError, Subscribe, Unsubscribe, Welcome, decode_body,
+                                 encode)
+from robot_link.ratelimit import TokenBucket
 
 if TYPE_CHECKING:
     from ..agent import Agent
 
 log = logging.getLogger("robot_agent.link")
 HANDSHAKE_TIMEOUT = 5.0
+HELLO_MAX = 4096  # a hello is a version, a token of at most 512 characters and a name
+MAX_PENDING = 16  # connections that have not yet shown the token
+MAX_CLIENTS = 64
 CONTROL_QUEUE = 256
 SEND_BUFFER = 16 * 1024  # small kernel and transport buffers: dropping follows what the client reads
 MESSAGE_RATE = 400  # messages per second per client, on average
 DRIVE_RATE = 60  # drive commands per second per client
 _ids = itertools.count(1)
-
-
-class TokenBucket:
-    def __init__(self, rate: float, burst: float):
-        self.rate, self.burst, self.tokens, self.t = rate, burst, burst, time.monotonic()
-
-    def take(self) -> bool:
-        now = time.monotonic()
-        self.tokens = min(self.burst, self.tokens + (now - self.t) * self.rate)
-        self.t = now
-        if self.tokens >= 1:
-            self.tokens -= 1
-            return True
-        return False
 
 
 class Session:
@@ -62,6 +57,7 @@ class Session:
         self.rate = TokenBucket(MESSAGE_RATE, MESSAGE_RATE)
         self.drive_rate = TokenBucket(DRIVE_RATE, DRIVE_RATE / 2)
         self.refused = 0
+        self.authenticated = False
         self.task: asyncio.Task | None = None  # the task in run()
 
     # -- outgoing -------------------------------------------------------------------------------
@@ -114,9 +110,10 @@ class Session:
         frames = FrameReader()
         writer_task = None
         try:
-            hello = await asyncio.wait_for(self._first_message(frames), HANDSHAKE_TIMEOUT)
+            hello = await asyncio.wait_for(self._first_message(), HANDSHAKE_TIMEOUT)
             if hello is None:
                 return
+            self.authenticated = True
             self.client = hello.client or self.id
             log.info("%s connected from %s as %r", self.id, peer, self.client)
             writer_task = asyncio.create_task(self._writer_loop())
@@ -147,34 +144,32 @@ class Session:
                 pass
             log.info("%s (%s) disconnected", self.id, self.client)
 
-    async def _first_message(self, frames: FrameReader) -> Hello | None:
-        while True:
-            data = await self.reader.read(65536)
-            if not data:
+    async def _first_message(self) -> Hello | None:
+        """Read exactly the first frame (what follows it stays in the reader for the session)."""
+        try:
+            (size,) = HEADER.unpack(await self.reader.readexactly(HEADER.size))
+            if size > HELLO_MAX:
+                await self._refuse("too_large", f"a hello is at most {HELLO_MAX} bytes, not {size}")
                 return None
-            try:
-                bodies = frames.feed(data)
-            except ProtocolError as exc:
-                await self._refuse(exc.code, exc.message)
-                return None
-            if not bodies:
-                continue
-            try:
-                msg = decode_body(bodies[0])
-            except ProtocolError as exc:
-                await self._refuse(exc.code, exc.message)
-                return None
-            if not isinstance(msg, Hello):
-                await self._refuse("handshake", "the first message must be hello")
-                return None
-            if msg.version != VERSION:
-                await self._refuse("version", f"this agent speaks version {VERSION}, not {msg.version}")
-                return None
-            if not hmac.compare_digest(msg.token.encode(), self.agent.token.encode()):
-                log.warning("refused a client with a wrong token")
-                await self._refuse("auth", "wrong token")
-                return None
-            return msg
+            body = await self.reader.readexactly(size)
+        except asyncio.IncompleteReadError:
+            return None
+        try:
+            msg = decode_body(body)
+        except ProtocolError as exc:
+            await self._refuse(exc.code, exc.message)
+            return None
+        if not isinstance(msg, Hello):
+            await self._refuse("handshake", "the first message must be hello")
+            return None
+        if msg.version != VERSION:
+            await self._refuse("version", f"this agent speaks version {VERSION}, not {msg.version}")
+            return None
+        if not hmac.compare_digest(msg.token.encode(), self.agent.token.encode()):
+            log.warning("refused a client with a wrong token")
+            await self._refuse("auth", "wrong token")
+            return None
+        return msg
 
     async def _refuse(self, code: str, message: str) -> None:
         self.writer.write(encode(Error(code=code, message=message)))
@@ -204,7 +199,7 @@ class Session:
             if not self.drive_rate.take():
                 self.send(DriveAck(seq=msg.seq, v=0.0, omega=0.0, at=time.time(), held="rate limited"))
                 return
-            decision = agent.drive(self.id, msg.v, msg.omega)
+            decision = agent.drive(self.id, msg.v, msg.omega, sent=msg.sent)
             self.send(DriveAck(seq=msg.seq, v=decision.v, omega=decision.omega, at=time.time(), held=decision.held))
         elif isinstance(msg, Subscribe):
             self.windows[msg.stream], self.inflight[msg.stream] = msg.window, 0
@@ -239,6 +234,11 @@ async def serve(agent: "Agent", address: str, tls: ssl.SSLContext | None = None)
     kind, where = parse_listen(address)
 
     async def handle(reader, writer):
+        pending = sum(1 for s in agent.sessions if not s.authenticated)
+        if pending >= MAX_PENDING or len(agent.sessions) >= MAX_CLIENTS:
+            log.warning("refused a connection: %d in the handshake, %d in all", pending, len(agent.sessions))
+            writer.transport.abort()
+            return
         session = Session(agent, reader, writer)
         agent.sessions.add(session)
         await session.run()
