@@ -22,7 +22,7 @@ from .paths import STATIC_DIR, TEMPLATES_DIR
 from .state import EXTENSION, DashboardState, state
 from .storage import Database, migrate
 from .storage.schema import CORE_MIGRATIONS
-from .web import errors, security
+from .web import errors, rest, security
 from .web.direct_emit import DirectEmitter
 from .web.realtime import CoreNamespace, make_socketio, same_origin_or_embed
 from .web.shell import create_meta_api, create_shell_blueprint
@@ -56,6 +56,7 @@ def create_app(config: Config | None = None) -> Flask:
     st.socketio = make_socketio(config.async_mode, config.message_queue,
                                 same_origin_or_embed(lambda: st.core_settings().embed_origins))
     st.socketio.init_app(app)
+    security.secure_socketio_responses(app)
     st.direct = DirectEmitter(st.socketio)
 
     app.register_blueprint(create_shell_blueprint(st.limiter))
@@ -66,6 +67,7 @@ def create_app(config: Config | None = None) -> Flask:
     st.robots = _robots(config, st)
     with app.app_context():  # hooks may use the package's services (db, robots, settings)
         _mount_packages(app, st)
+    rest.limit_per_principal(app, st.limiter, lambda: st.core_settings().api_requests_per_minute)
     roles.seed_default_grants(db, registry.default_grants())
 
     app.jinja_env.loader = ChoiceLoader([

@@ -22,6 +22,9 @@ class CoreSettings(BaseModel):
     session_hours: float = Field(12, ge=0.1, le=720, title="Session lifetime (hours)")
     login_attempts_per_minute: int = Field(5, ge=1, le=100, title="Login attempts per minute",
                                            description="Per client address and per user name")
+    api_requests_per_minute: int = Field(1800, ge=10, le=100_000, title="REST requests per minute per user",
+                                         description="Over this one user's (or embed link's, or anonymous "
+                                                     "address's) REST calls get 429 until the minute ends")
 
     @field_validator("embed_origins")
     @classmethod

@@ -44,6 +44,7 @@ class Operation:
     status: int = 200
     tags: list[str] = field(default_factory=list)
     description: str = ""
+    errors: dict[int, str] = field(default_factory=dict)  # statuses this route answers beyond the usual
 
     def __post_init__(self):  # built once per route, not per request
         self.body_adapter = TypeAdapter(self.body) if self.body is not None else None
@@ -98,11 +99,12 @@ class ApiBlueprint(Blueprint):
 
     def operation(self, method: str, rule: str, *, summary: str, permission: str | None = None,
                   public: bool = False, body=None, query=None, response=None, status: int = 200,
-                  tags: list[str] | None = None, description: str = "") -> Callable:
+                  tags: list[str] | None = None, description: str = "",
+                  errors: dict[int, str] | None = None) -> Callable:
         if (permission is None) == (not public):
             raise ValueError(f"{rule}: give exactly one of permission=... or public=True")
         op = Operation(method, rule, summary, permission, body, query, response, status,
-                       tags or [self.name], description)
+                       tags or [self.name], description, errors or {})
         self.operations.append(op)
 
         def decorate(fn):
@@ -199,14 +201,23 @@ def openapi_document(app, title: str, version: str) -> dict:
             ok["content"] = {"application/json": {"schema": _schema(op.response, components)}}
         entry["responses"][str(op.status)] = ok
         errors = {"400": "bad request", "422": "invalid input"} if (op.body or op.query) else {}
+        if op.body:
+            errors["415"] = "the body is not application/json"
+        if "{" in path:
+            errors["404"] = "not found"
         if op.permission:
             entry["security"] = [{"session": []}, {"bearer": []}]
             entry["x-permission"] = op.permission
             errors |= {"401": "not logged in, or a recent login is needed", "403": "permission missing"}
         else:
             entry["security"] = []
-        for code, text in errors.items():
+        errors["429"] = "too many requests (see docs/security.md for the limits)"
+        errors |= {str(status): text for status, text in op.errors.items()}
+        for code, text in sorted(errors.items()):
             entry["responses"][code] = {"description": text, "content": {"application/json": {"schema": error_ref}}}
+        entry["responses"]["default"] = {"description": "another error, in the same shape (a package that "
+                                         "is disabled answers 404)",
+                                         "content": {"application/json": {"schema": error_ref}}}
         paths.setdefault(path, {})[op.method.lower()] = entry
     return {
         "openapi": "3.1.0",
@@ -221,3 +232,22 @@ def openapi_document(app, title: str, version: str) -> dict:
             },
         },
     }
+
+
+# -- rate limit ---------------------------------------------------------------------------------
+
+def limit_per_principal(app, limiter, per_minute: Callable[[], int]) -> None:
+    """One budget of REST requests per user (all their sessions and tokens together), per embed
+    link, or per client address when anonymous, over every ApiBlueprint: a busy script slows
+    down itself, not everyone else."""
+    from flask_login import current_user
+
+    def key() -> str:
+        if getattr(current_user, "is_authenticated", False):
+            return "principal:" + current_user.name
+        return "address:" + (request.remote_addr or "")
+
+    shared = limiter.shared_limit(lambda: f"{per_minute()}/minute", scope="rest", key_func=key)
+    for blueprint in app.blueprints.values():
+        if isinstance(blueprint, ApiBlueprint):
+            shared(blueprint)

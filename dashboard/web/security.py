@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import logging
+import re
+
 from flask import g, request
 from flask.sessions import SecureCookieSessionInterface
 from flask_wtf.csrf import CSRFProtect
@@ -53,7 +56,73 @@ def allow_framing_from(origins: list[str]) -> None:
     g.frame_ancestors = " ".join(["'self'", *origins])
 
 
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+
+
+def _escape(text: str) -> str:
+    return _CONTROL.sub(lambda m: m.group().encode("unicode_escape").decode("ascii"), text)
+
+
+class _Escaped:
+    """An argument whose text is escaped however it is formatted (%s or %r)."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def __str__(self):
+        return _escape(str(self.value))
+
+    def __repr__(self):
+        return _escape(repr(self.value))
+
+
+def _escaped_arg(value):
+    if isinstance(value, (int, float)):
+        return value
+    return _escape(value) if isinstance(value, str) else _Escaped(value)
+
+
+class DataEscapingLogRecord(logging.LogRecord):
+    """A log line's arguments (request paths, user names, messages from clients) are data: a
+    newline or other control character in them is written escaped, so it cannot forge a line
+    of the log or the support bundle. The message text itself is the program's own."""
+
+    def getMessage(self) -> str:
+        msg = str(self.msg)
+        if self.args:
+            args = self.args
+            if isinstance(args, dict):
+                args = {k: _escaped_arg(v) for k, v in args.items()}
+            else:
+                args = tuple(_escaped_arg(a) for a in args)
+            msg = msg % args
+        return msg
+
+
+def secure_socketio_responses(app, path: str = "/socket.io/") -> None:
+    """Engine.IO answers its HTTP requests (polling, handshakes) itself, outside Flask, so they
+    miss the headers added below; add them there too. Call after Socket.IO wrapped the app."""
+    inner = app.wsgi_app
+    extra = [("Content-Security-Policy", "default-src 'none'; frame-ancestors 'none'"),
+             ("X-Frame-Options", "DENY"), ("X-Content-Type-Options", "nosniff"),
+             ("Referrer-Policy", "same-origin"), ("Cross-Origin-Opener-Policy", "same-origin"),
+             ("Cache-Control", "no-store")]
+
+    def wsgi(environ, start_response):
+        if not environ.get("PATH_INFO", "").startswith(path):
+            return inner(environ, start_response)
+
+        def start(status, headers, exc_info=None):
+            present = {name.lower() for name, _ in headers}
+            return start_response(status, [*headers, *(h for h in extra if h[0].lower() not in present)], exc_info)
+
+        return inner(environ, start)
+
+    app.wsgi_app = wsgi
+
+
 def register(app) -> None:
+    logging.setLogRecordFactory(DataEscapingLogRecord)
     app.session_interface = SessionInterface()
     app.config.update(
         WTF_CSRF_CHECK_DEFAULT=False,  # checked below, only for cookie-authenticated requests

@@ -14,6 +14,7 @@ from dashboard.api import ApiBlueprint, ApiError, ApiModel, current_principal, n
 from dashboard.auth import audit, embed_links, roles, tokens, users
 from dashboard.cms.settings import set_package_enabled, update_package_settings
 from dashboard.state import state
+from dashboard.web.public_url import external_url
 
 
 # -- models ------------------------------------------------------------------------------------
@@ -445,7 +446,7 @@ def create_blueprint(package) -> ApiBlueprint:
         except embed_links.EmbedLinkError as exc:
             raise ApiError(422, "invalid_embed_link", str(exc)) from exc
         _audit("embed_create", link["id"], page=f"{body.package}/{body.page}", role=body.role)
-        url = url_for("cms.embed_page", pkg=body.package, page=body.page, grant=grant, _external=True)
+        url = external_url("cms.embed_page", pkg=body.package, page=body.page, grant=grant)
         return CreatedEmbedLink(url=url, grant=grant, link=EmbedLink(**link)), 201
 
     @api.delete("/embed-links/<link_id>", permission=P("create_embeds"), status=204, summary="Revoke an embed link")

@@ -41,7 +41,7 @@ class RobotHealth(BaseModel):
     error: str | None = None
 
 
-class Health(BaseModel):
+class DiagnosticsHealth(BaseModel):  # not "Health": that is /healthz's OpenAPI component
     dashboard: dict[str, Any]
     robots: list[RobotHealth]
 
@@ -129,7 +129,7 @@ def create_api(package, monitor: Monitor) -> ApiBlueprint:
     def illumination_report():
         return monitor.illumination_report()
 
-    @api.get("/health", permission=view, response=Health,
+    @api.get("/health", permission=view, response=DiagnosticsHealth,
              summary="Health of the dashboard's machine and process, and of every robot's host")
     def health():
         return {"dashboard": dashboard_health(current_app.extensions["socketio"]), "robots": robot_health(package.robots)}

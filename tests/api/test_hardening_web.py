@@ -122,3 +122,34 @@ def test_guessing_the_setup_token_is_rate_limited(live_server):
     # while limited, even the right token waits: guessing it is no faster than the limit
     assert requests.get(server.setup_url, timeout=10).status_code == 429
     assert _admins(server) == 0
+
+
+def test_rest_is_rate_limited_per_user(app, st, accounts):
+    client = app.test_client()
+    admin = {"Authorization": f"Bearer {accounts['admin']}"}
+    assert client.put("/api/core/settings/core", headers=admin,
+                      json={"api_requests_per_minute": 10}).status_code == 200
+    viewer = users.get_user(st.db, "viewer")
+    second, _ = tokens.create(st.db, viewer["id"], "viewer", "second")  # the same user's other token
+    codes = [client.get("/api/core/me", headers={"Authorization": f"Bearer {accounts['viewer']}"}).status_code
+             for _ in range(6)]
+    codes += [client.get("/api/core/me", headers={"Authorization": f"Bearer {second}"}).status_code
+              for _ in range(6)]
+    assert codes == [200] * 10 + [429] * 2, codes
+    limited = client.get("/api/core/me", headers={"Authorization": f"Bearer {second}"})
+    assert limited.json["error"]["code"] == "rate_limited" and "Retry-After" in limited.headers
+    # another user is not slowed down by the first one's flood
+    op = {"Authorization": f"Bearer {accounts['operator']}"}
+    assert client.get("/api/core/me", headers=op).status_code == 200
+
+
+def test_embed_urls_use_the_configured_public_url(make_app, accounts_for):
+    from helpers import HELLO
+
+    app = make_app(packages=[HELLO], public_url="https://dash.example.org/robots/")
+    accounts = accounts_for(app)
+    resp = app.test_client().post(
+        "/api/core/embed-links", headers={"Authorization": f"Bearer {accounts['admin']}", "Host": "evil.example"},
+        json={"package": "hello", "page": "greeting", "role": "viewer"})
+    assert resp.status_code == 201
+    assert resp.json["url"].startswith("https://dash.example.org/robots/embed/hello/greeting?grant=rde_"), resp.json
