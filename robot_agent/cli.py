@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+from .backends.base import CAMERA_STREAM
 from .safety import Limits
 from robot_link.tokens import read_or_create
 
@@ -36,10 +37,16 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--deadman", type=float, default=0.5, help="seconds without a command before stopping (max 1)")
     p.add_argument("--max-speed", type=float, default=0.7, help="m/s")
     p.add_argument("--max-turn", type=float, default=8.0, help="rad/s")
-    p.add_argument("--ros-camera-topic", default="camera_node/image/compressed",
-                   help="ros: CompressedImage topic, relative to the robot's namespace")
-    p.add_argument("--ros-cmd-topic", default="car_cmd_switch_node/cmd", help="ros: velocity command topic")
-    p.add_argument("--ros-cmd-type", choices=["twist_stamped", "twist"], default="twist_stamped")
+    p.add_argument("--ros-profile", default="duckietown", choices=["duckietown", "generic"],
+                   help="ros: the robot's topics and types (docs/robot-agent.md has the table)")
+    p.add_argument("--ros-topic", action="append", default=[], metavar="ROLE=TOPIC",
+                   help="ros: override one topic of the profile (repeatable; TOPIC relative to the "
+                        "robot's namespace, or off)")
+    p.add_argument("--ros-camera-topic", help="ros: short for --ros-topic camera=TOPIC")
+    p.add_argument("--ros-cmd-topic", help="ros: short for --ros-topic drive=TOPIC")
+    p.add_argument("--ros-cmd-type", default=None,
+                   choices=["twist2d_stamped", "wheels_cmd_stamped", "twist_stamped", "twist"],
+                   help="ros: the drive topic's type (default: the profile's)")
     p.add_argument("--aido-fifos", type=Path, help="serve the AIDO agent protocol through FIFOs in this folder")
     p.add_argument("--aido-steps", type=int, default=0, help="AIDO: steps per episode (0: until the agent leaves)")
     p.add_argument("--aido-episodes", type=int, default=1, help="AIDO: episodes per attached agent")
@@ -67,9 +74,12 @@ def make_sim_backends(args, names: list[str]) -> list:
 def make_backend(args):
     if args.backend == "sim":
         return make_sim_backends(args, [args.robot])[0]
-    from .backends.ros import RosBackend, RosTopics
+    from .backends.ros import RosBackend
+    from .backends.ros_profiles import resolve
 
-    return RosBackend(args.robot, RosTopics(args.ros_camera_topic, args.ros_cmd_topic, args.ros_cmd_type))
+    shorthands = (("camera", args.ros_camera_topic), ("drive", args.ros_cmd_topic))
+    overrides = [f"{role}={topic}" for role, topic in shorthands if topic] + args.ros_topic
+    return RosBackend(args.robot, resolve(args.ros_profile, overrides, args.ros_cmd_type))
 
 
 def make_agent(backend, token: str, limits: Limits):
@@ -120,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         extra.append(AidoEndpoint(agent, args.aido_fifos, args.robot, steps=args.aido_steps,
                                   episodes=args.aido_episodes, step_timeout=args.aido_timeout,
                                   seed=args.seed).run())
+        agent.hub.hold(CAMERA_STREAM, "aido")  # an agent's first observation needs a fresh frame
     print(f"robot-agent: link token in {token_file}", flush=True)
     asyncio.run(agent.run_forever(listen, tls, extra))
     return 0
@@ -162,6 +173,8 @@ def main_lab(args) -> int:
         extra = [AidoEndpoint(agent, args.aido_fifos, name, steps=args.aido_steps, episodes=args.aido_episodes,
                               step_timeout=args.aido_timeout, seed=args.seed).run()
                  for agent, name in zip(agents, names)]
+        for agent in agents:
+            agent.hub.hold(CAMERA_STREAM, "aido")
     for name, token_file in zip(names, token_files):
         print(f"robot-agent: {name}: link token in {token_file}", flush=True)
     asyncio.run(run_agents(agents, listens, tls, extra))

@@ -19,6 +19,7 @@ class StreamHub:
         self._listeners: list[Callable[[Data], None]] = []  # in-process consumers (AIDO)
         self.known: dict[str, str] = {}  # stream -> format
         self._read_at: dict[str, float] = {}  # stream -> monotonic time of the last latest()
+        self._holders: dict[str, set] = {}  # stream -> in-process consumers that poll latest()
 
     def declare(self, stream: str, fmt: str) -> None:
         self.known[stream] = fmt
@@ -41,11 +42,19 @@ class StreamHub:
         self._read_at[stream] = time.monotonic()
         return self._latest.get(stream)
 
+    def hold(self, stream: str, holder) -> None:
+        """Keep ``stream`` wanted for ``holder`` (an in-process reader of latest(), such as the
+        AIDO endpoint, which needs a fresh value at its first read) until it is released."""
+        self._holders.setdefault(stream, set()).add(holder)
+
+    def release(self, stream: str, holder) -> None:
+        self._holders.get(stream, set()).discard(holder)
+
     def wanted(self, stream: str) -> bool:
-        """Whether anyone consumes ``stream``: a subscribed session, an in-process listener, or a
-        reader of its latest value in the last READ_DEMAND_S (the AIDO endpoint polls). A
-        producer may skip work (rendering a camera) for a stream nobody wants."""
-        return bool(self._subscribers.get(stream) or self._listeners
+        """Whether anyone consumes ``stream``: a subscribed session, an in-process listener or
+        holder, or a reader of its latest value in the last READ_DEMAND_S. A producer may skip
+        work (rendering a camera) for a stream nobody wants."""
+        return bool(self._subscribers.get(stream) or self._listeners or self._holders.get(stream)
                     or time.monotonic() - self._read_at.get(stream, float("-inf")) < READ_DEMAND_S)
 
     def subscribe(self, stream: str, session) -> bool:
