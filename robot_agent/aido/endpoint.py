@@ -197,7 +197,8 @@ class AidoEndpoint:
                 if code == "not-understood":
                     raise EpisodeEnded(f"the agent did not understand {msg['topic']}: {str(item.get('data', ''))[:500]}")
                 continue  # other control codes carry nothing for us
-            if "z2" not in (item.get("compat") or []) or not isinstance(item.get("topic"), str):
+            compat = item.get("compat")
+            if not isinstance(compat, list) or "z2" not in compat or not isinstance(item.get("topic"), str):
                 continue  # not a z2 topic message: dropped, as the reference does
             self._record(item)
             if item["topic"] not in expect:

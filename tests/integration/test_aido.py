@@ -109,3 +109,28 @@ def test_misbehaving_agents_stop_the_robot_and_the_next_agent_is_served(aido_pyt
     good = run_agent(aido_python, "agent.py", fifos)
     assert good.returncode == 0
     assert wait_for(lambda: any("100 steps, completed" in l for l in episodes(proc)), timeout=10)
+
+
+def test_malformed_and_oversized_agent_messages_end_the_episode_cleanly(aido_python, aido_robot):
+    """A ``compat`` that is a number is not a z2 message (dropped, no traceback); a message
+    larger than MAX_ITEM is refused before it is read into memory."""
+    import psutil
+
+    from robot_agent.aido.wire import MAX_ITEM
+
+    proc, link, fifos = aido_robot
+    agent_process = psutil.Process(proc.proc.pid)
+    rss_before = agent_process.memory_info().rss
+    for mode, symptom in (("int-compat", "no commands in answer to get_commands"), ("huge", f"larger than {MAX_ITEM}")):
+        bad = subprocess.Popen([sys.executable, str(AGENTS / "bad_agent.py"), mode], cwd=fifos, env=fifo_env(fifos))
+        try:
+            assert wait_for(lambda: any(symptom in l for l in proc.lines), timeout=15), (mode, proc.lines[-5:])
+        finally:
+            bad.kill()
+            bad.wait()
+    assert agent_process.memory_info().rss - rss_before < 50 * 2**20
+    assert not any("Traceback" in l or "failed" in l for l in proc.lines), proc.lines
+    assert link.latest["telemetry"].payload["velocity"]["v"] == 0.0
+    good = run_agent(aido_python, "agent.py", fifos)
+    assert good.returncode == 0
+    assert wait_for(lambda: any("100 steps, completed" in l for l in episodes(proc)), timeout=10)
