@@ -97,7 +97,7 @@ class SimBackend(Backend):
 
     def calls(self):
         lab = self.lab
-        return {"sim.set_illumination": lambda p: lab.set_lights(p.get("value")),
+        return {"sim.set_illumination": lambda p: {"illumination": lab.set_lights(p.get("value"))["level"]},
                 "lights.set": lambda p: lab.set_lights(p.get("level")), "lights.get": lambda p: lab.lights_state(),
                 "sim.pause_camera": self._pause_camera, "sim.set_pose": lambda p: lab.place({self.robot: p})[self.robot],
                 "sim.reset": lambda p: lab.reset([self.robot])[self.robot],
