@@ -60,6 +60,14 @@ class Backend(ABC):
         """Cumulative wheel angles for AIDO observations, where the robot has encoders."""
         return None
 
+    def drive_blocked(self) -> str | None:
+        """Why drive commands would reach nobody right now (the agent holds them with this
+        reason instead of saying they were applied); None when they reach the robot."""
+        return None
+
+    def on_estop(self, engaged: bool, reason: str = "") -> None:
+        """The agent's e-stop was engaged or cleared; robots with their own e-stop follow it."""
+
     def calls(self) -> dict[str, Callable[[dict], Awaitable[Any] | Any]]:
         """Extra RPC methods this backend answers (name -> handler(params))."""
         return {}

@@ -1,11 +1,14 @@
 """The ROS 2 (Jazzy) backend: an rclpy node in the robot's namespace that bridges the robot's
-topics to the link. It is the only place that imports rclpy.
+topics to the link, as a robot profile (ros_profiles.py) says. It is the only place that
+imports rclpy.
 
-- Camera in: ``~/camera_node/image/compressed`` (sensor_msgs/CompressedImage), best effort,
-  keep last 1; the JPEG bytes go to the link unchanged with the header stamp.
-- Velocity out: ``~/car_cmd_switch_node/cmd`` as geometry_msgs/TwistStamped (or Twist), reliable;
-  published on every change and at 10 Hz otherwise, zero when the agent's safety says stop.
-- Graph introspection (``ros.graph``) and a generic, throttled topic echo (``ros.echo``).
+- In: camera (JPEG bytes unchanged, with the header stamp), wheel encoders (odometry and
+  measured speed), ToF, IMU, battery (telemetry, health).
+- Out: drive commands, only while someone drives (ros_drive.DriveGate), and only when they reach
+  a subscriber of the right type (otherwise drive_blocked() says why and the agent holds the
+  command); the robot's own e-stop; LED patterns.
+- Graph introspection (``ros.graph``), the bridge's view of its topics (``ros.status``) and a
+  generic, throttled topic echo (``ros.echo``).
 
 Discovery stays on this host unless configured otherwise (ROS_AUTOMATIC_DISCOVERY_RANGE).
 """
@@ -13,73 +16,103 @@ Discovery stays on this host unless configured otherwise (ROS_AUTOMATIC_DISCOVER
 from __future__ import annotations
 
 import asyncio
+import importlib
+import logging
+import math
 import os
 import statistics
 import threading
 import time
-from dataclasses import dataclass
 from typing import Any
 
 from ..streams import StreamHub
 from .base import CAMERA_STREAM, TELEMETRY_STREAM, Backend
+from .ros_drive import DriveGate, fill
 from .ros_messages import message_class, stamp_seconds, to_map
+from .ros_odometry import WheelOdometry
+from .ros_profiles import DUCKIETOWN, Profile, Topic
 
-KEEPALIVE_S = 0.1
-
-
-@dataclass
-class RosTopics:
-    camera: str = "camera_node/image/compressed"
-    cmd: str = "car_cmd_switch_node/cmd"
-    cmd_type: str = "twist_stamped"  # or "twist"
+log = logging.getLogger("robot_agent.ros")
+REACH_CACHE_S = 0.25  # how long a drive-reach verdict is reused (graph queries cost ~0.1 ms)
+NODE_NAME = "robot_agent_bridge"
+# LEDPattern.rgb_vals order on a Duckiebot, and the AIDO names for them
+LED_ORDER = ("front_left", "back_left", "center", "back_right", "front_right")
+NO_ROBOT_NODES = ("no robot nodes found: the ROS 2 graph has only the bridge in it (is the robot's "
+                  "stack running, on ROS 2, with the same ROS_DOMAIN_ID? ROS 1 robots need ros1_bridge)")
 
 
 class RosBackend(Backend):
     kind = "ros"
 
-    def __init__(self, robot: str, topics: RosTopics | None = None):
+    def __init__(self, robot: str, profile: Profile | None = None):
         super().__init__(robot)
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         if os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST":
             os.environ.setdefault("ROS_STATIC_PEERS", "127.0.0.1")  # works without multicast on lo
         import rclpy  # noqa: F401  (fail early, with a clear message from the CLI)
 
-        self.topics = topics or RosTopics()
-        if self.topics.cmd_type not in ("twist_stamped", "twist"):
-            raise ValueError("cmd_type must be twist_stamped or twist")
-        self._last_cmd = (None, 0.0)
+        self.profile = profile or DUCKIETOWN
+        if any(t and t.type.startswith("duckietown_msgs/") for t in self.profile.topics.values()):
+            _ensure_duckietown_types()
+        self._classes = {role: message_class(t.type) for role, t in self.profile.topics.items() if t}
+        self._gate = DriveGate()
         self._commanded = (0.0, 0.0)
         self._lock = threading.Lock()
+        self._odometry = WheelOdometry(self.profile.kinematics)
+        self._sensors: dict[str, tuple[float, Any]] = {}  # role -> (receipt time, value)
+        self._reach: tuple[float, str | None] = (float("-inf"), None)
+        self._leds: dict | None = None
+        self.node = None
+
+    def full(self, role: str) -> str | None:
+        topic = self.profile.topic(role)
+        if topic is None:
+            return None
+        return topic.name if topic.name.startswith("/") else f"/{self.robot}/{topic.name}"
 
     def describe(self) -> dict[str, Any]:
-        ns = f"/{self.robot}"
+        roles = {role for role, t in self.profile.topics.items() if t}
+        capabilities = ["estop", "ros_graph", "ros_echo"] + [c for c, needs in (
+            ("drive", "drive"), ("camera", "camera"), ("leds", "leds"), ("odometry", "encoder_left")) if needs in roles]
+        cameras = [{"id": "front", "stream": CAMERA_STREAM, "format": "jpeg", "topic": self.full("camera")}] \
+            if "camera" in roles else []
+        sensors = [s for s, needs in (("wheel_encoders", "encoder_left"), ("tof", "tof"), ("imu", "imu"),
+                                      ("battery", "battery")) if needs in roles]
         return {
-            "name": self.robot, "type": "duckiebot", "backend": self.kind,
-            "capabilities": ["drive", "estop", "camera", "ros_graph", "ros_echo"],
-            "cameras": [{"id": "front", "stream": CAMERA_STREAM, "format": "jpeg",
-                         "topic": f"{ns}/{self.topics.camera}"}],
-            "sensors": [], "streams": {CAMERA_STREAM: "jpeg", TELEMETRY_STREAM: "map"},
-            "topics": [f"{ns}/{self.topics.camera}", f"{ns}/{self.topics.cmd}"],
+            "name": self.robot, "type": "duckiebot" if self.profile.name == "duckietown" else "robot",
+            "backend": self.kind, "ros_profile": self.profile.name, "capabilities": capabilities,
+            "cameras": cameras, "sensors": sensors,
+            "streams": {CAMERA_STREAM: "jpeg", TELEMETRY_STREAM: "map"},
+            "topics": sorted(self.full(r) for r in roles),
+            "limits": {"max_wheel_speed": self.profile.kinematics.limit},
         }
 
     async def start(self, hub: StreamHub) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-        from geometry_msgs.msg import Twist, TwistStamped
-        from sensor_msgs.msg import CompressedImage
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
         self._hub, self._loop = hub, asyncio.get_running_loop()
         hub.declare(CAMERA_STREAM, "jpeg")
         hub.declare(TELEMETRY_STREAM, "map")
         self._context = rclpy.Context()
         rclpy.init(context=self._context)
-        self.node = rclpy.create_node("robot_agent_bridge", namespace=self.robot, context=self._context)
+        self.node = rclpy.create_node(NODE_NAME, namespace=self.robot, context=self._context)
+        # commands as a Duckiebot's nodes take them: reliable, keep last 10
+        self._command_qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                                       reliability=ReliabilityPolicy.RELIABLE)
         camera_qos = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT)
-        cmd_qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
-        self._cmd_type = TwistStamped if self.topics.cmd_type == "twist_stamped" else Twist
-        self._cmd_pub = self.node.create_publisher(self._cmd_type, self.topics.cmd, cmd_qos)
-        self.node.create_subscription(CompressedImage, self.topics.camera, self._on_camera, camera_qos)
+        self._pubs = {}
+        for role in ("drive", "estop", "leds"):
+            if self.profile.topic(role):
+                self._pubs[role] = self.node.create_publisher(self._classes[role], self.full(role), self._command_qos)
+        callbacks = {"camera": self._on_camera, "encoder_left": lambda m: self._on_ticks("left", m),
+                     "encoder_right": lambda m: self._on_ticks("right", m), "tof": self._on_tof,
+                     "imu": self._on_imu, "battery": self._on_battery}
+        for role, callback in callbacks.items():
+            if self.profile.topic(role):
+                qos = camera_qos if role == "camera" else qos_profile_sensor_data  # matches any publisher
+                self.node.create_subscription(self._classes[role], self.full(role), callback, qos)
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
         self._spin = threading.Thread(target=self._spin_forever, name="ros-spin", daemon=True)
@@ -94,7 +127,10 @@ class RosBackend(Backend):
             pass
 
     async def stop(self) -> None:
-        self.apply_velocity(0.0, 0.0, force=True)
+        with self._lock:
+            finishing = not self._gate.silent
+        if finishing:  # the final zero of a drive that was still going on
+            self._publish_drive(0.0, 0.0)
         self._telemetry_task.cancel()
         await asyncio.gather(self._telemetry_task, return_exceptions=True)
         time.sleep(0.05)  # let the reliable zero leave before the participant goes
@@ -109,38 +145,177 @@ class RosBackend(Backend):
         data = bytes(msg.data)  # the original JPEG bytes, unchanged
         self._loop.call_soon_threadsafe(self._hub.publish, CAMERA_STREAM, data, stamp, "jpeg")
 
+    def _on_ticks(self, side: str, msg) -> None:
+        if not self._odometry.on_ticks(side, int(msg.data), int(msg.resolution), time.monotonic()):
+            log.debug("ignored an encoder message with resolution %s", msg.resolution)
+
+    def _on_tof(self, msg) -> None:
+        value = msg.range if math.isfinite(msg.range) else None
+        self._sensors["tof"] = (time.monotonic(), {"range": value, "min": msg.min_range, "max": msg.max_range})
+
+    def _on_imu(self, msg) -> None:
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        self._sensors["imu"] = (time.monotonic(), {"angular_velocity": [w.x, w.y, w.z],
+                                                   "linear_acceleration": [a.x, a.y, a.z]})
+
+    def _on_battery(self, msg) -> None:
+        # sensor_msgs/BatteryState.percentage is 0..1 (NaN when unknown)
+        percentage = round(msg.percentage * 100, 1) if math.isfinite(msg.percentage) else None
+        voltage = msg.voltage if math.isfinite(msg.voltage) else None
+        self._sensors["battery"] = (time.monotonic(), {"percentage": percentage, "voltage": voltage})
+
+    def _sensor(self, role: str, max_age: float = 2.0) -> Any:
+        at, value = self._sensors.get(role, (float("-inf"), None))
+        return value if time.monotonic() - at <= max_age else None
+
     async def _telemetry(self) -> None:
         while True:
+            now = time.monotonic()
             v, w = self._commanded
-            self._hub.publish(TELEMETRY_STREAM, {"commanded": {"v": v, "omega": w}}, time.time(), "map")
+            speed = self._odometry.speed(now)
+            payload = {"commanded": {"v": v, "omega": w},
+                       "velocity": {"v": speed[0], "omega": speed[1]} if speed else None,
+                       "encoders": self._odometry.odometry(), "tof": self._sensor("tof"),
+                       "imu": self._sensor("imu"), "battery": self._sensor("battery", 60), "leds": self._leds}
+            self._hub.publish(TELEMETRY_STREAM, payload, time.time(), "map")
             await asyncio.sleep(0.1)
 
     # -- out ----------------------------------------------------------------------------------
-    def apply_velocity(self, v: float, omega: float, force: bool = False) -> None:
-        now = time.monotonic()
+    def apply_velocity(self, v: float, omega: float) -> None:
         with self._lock:
-            last, at = self._last_cmd
-            if not force and last == (v, omega) and now - at < KEEPALIVE_S:
-                return
-            self._last_cmd = ((v, omega), now)
             self._commanded = (v, omega)
-        msg = self._cmd_type()
-        twist = msg.twist if self.topics.cmd_type == "twist_stamped" else msg
-        if self.topics.cmd_type == "twist_stamped":
-            msg.header.stamp = self.node.get_clock().now().to_msg()
-        twist.linear.x, twist.angular.z = float(v), float(omega)
+            send = self._gate.should_send(v, omega, time.monotonic())
+        if send:
+            self._publish_drive(v, omega)
+
+    def _publish_drive(self, v: float, omega: float) -> None:
+        pub = self._pubs.get("drive")
+        if pub is None or self.node is None:
+            return
+        msg = self._classes["drive"]()
+        fill(msg, self.profile.topic("drive").type, v, omega, self.node.get_clock().now().to_msg(),
+             self.profile.kinematics)
         try:
-            self._cmd_pub.publish(msg)
+            pub.publish(msg)
         except Exception:  # shutting down
+            pass
+
+    def drive_blocked(self) -> str | None:
+        now = time.monotonic()
+        at, reason = self._reach
+        if now - at < REACH_CACHE_S:
+            return reason
+        reason = self._why_unreached("drive")
+        self._reach = (now, reason)
+        return reason
+
+    def _why_unreached(self, role: str) -> str | None:
+        """None if the role's publisher has a matched subscriber of its type, else why not."""
+        from rclpy.qos import QoSCompatibility, qos_check_compatible
+
+        if self.node is None:
+            return "the ROS bridge is starting"
+        pub, topic, wanted = self._pubs.get(role), self.full(role), self.profile.topic(role).type
+        if pub is None:
+            return f"no {role} topic in the ROS profile"
+        ours = [i for i in self.node.get_publishers_info_by_topic(topic) if i.node_name == NODE_NAME]
+        our_hash = str(ours[0].topic_type_hash) if ours else None
+        # the graph's view of our QoS: the profile we asked for has "default" durations that
+        # the compatibility check reads as different from the subscriber's "infinite"
+        our_qos = ours[0].qos_profile if ours else pub.qos_profile
+        subscribers = self.node.get_subscriptions_info_by_topic(topic)
+        if not subscribers:
+            if not self._robot_nodes():
+                return NO_ROBOT_NODES
+            return f"nobody subscribes to {topic} ({wanted}): commands would reach no one"
+        same = [s for s in subscribers if s.topic_type == wanted]
+        if not same:
+            types = ", ".join(sorted({s.topic_type for s in subscribers}))
+            return f"{topic} is subscribed as {types}, not {wanted}: commands would reach no one"
+        if our_hash and not any(str(s.topic_type_hash) == our_hash for s in same):
+            return (f"the subscriber of {topic} has another definition of {wanted} "
+                    f"(type hash {same[0].topic_type_hash}, ours {our_hash})")
+        if not any(qos_check_compatible(our_qos, s.qos_profile)[0] != QoSCompatibility.ERROR
+                   for s in same):
+            return f"the subscriber of {topic} has QoS incompatible with reliable, volatile commands"
+        if pub.get_subscription_count() == 0:
+            return f"the subscriber of {topic} is not connected yet"
+        return None
+
+    def _robot_nodes(self) -> list[str]:
+        return [f"{ns.rstrip('/')}/{n}" for n, ns in self.node.get_node_names_and_namespaces()
+                if not (n == NODE_NAME and ns.rstrip("/") == f"/{self.robot}")]
+
+    def on_estop(self, engaged: bool, reason: str = "") -> None:
+        """The agent's e-stop changed: engage or clear the robot's own, which stops every
+        publisher of wheel commands, not only this bridge."""
+        pub = self._pubs.get("estop") if self.node is not None else None
+        if pub is None:
+            return
+        msg = self._classes["estop"]()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.data = bool(engaged)
+        try:
+            pub.publish(msg)
+        except Exception:  # shutting down
+            pass
+
+    def set_leds(self, leds: dict[str, Any]) -> None:
+        """LED colours by name (AIDO's: center, front_left, ...; each {r, g, b} in 0..1)."""
+        clean = {}
+        for name, colour in leds.items():
+            if name not in LED_ORDER or not isinstance(colour, dict):
+                continue
+            rgb = [colour.get(k, 0.0) for k in ("r", "g", "b")]
+            if all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in rgb):
+                clean[name] = {k: max(0.0, min(1.0, float(c))) for k, c in zip("rgb", rgb)}
+        with self._lock:
+            merged = {**(self._leds or {}), **clean}
+            if merged == self._leds:
+                return  # LEDs keep their colour: nothing to say again
+            self._leds = merged
+        pub = self._pubs.get("leds") if self.node is not None else None
+        if pub is None:
+            return
+        from std_msgs.msg import ColorRGBA
+
+        msg = self._classes["leds"]()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        off = {"r": 0.0, "g": 0.0, "b": 0.0}
+        msg.rgb_vals = [ColorRGBA(**merged.get(name, off), a=1.0) for name in LED_ORDER]
+        msg.color_list = ["" for _ in LED_ORDER]
+        msg.color_mask = [1] * len(LED_ORDER)
+        msg.frequency = 0.0
+        msg.frequency_mask = [0] * len(LED_ORDER)
+        try:
+            pub.publish(msg)
+        except Exception:
             pass
 
     def measured(self) -> dict[str, Any]:
         v, w = self._commanded
-        return {"v": None, "omega": None, "commanded": {"v": v, "omega": w}, "pose": None}
+        speed = self._odometry.speed(time.monotonic())
+        return {"v": speed[0] if speed else None, "omega": speed[1] if speed else None,
+                "commanded": {"v": v, "omega": w}, "pose": None}
+
+    def odometry(self) -> dict[str, Any] | None:
+        return self._odometry.odometry()
+
+    def battery(self) -> dict[str, Any] | None:
+        value = self._sensor("battery", 60)
+        return {"percentage": value["percentage"]} if value and value["percentage"] is not None else None
 
     # -- introspection ------------------------------------------------------------------------
     def calls(self):
-        return {"ros.graph": self._graph, "ros.echo": self._echo}
+        return {"ros.graph": self._graph, "ros.echo": self._echo, "ros.status": self._status,
+                "robot.set_leds": self._set_leds_call}
+
+    def _set_leds_call(self, params: dict) -> dict:
+        leds = params.get("leds")
+        if not isinstance(leds, dict) or not leds or any(k not in LED_ORDER for k in leds):
+            raise ValueError(f"leds must map LED names ({', '.join(LED_ORDER)}) to {{r, g, b}} in 0..1")
+        self.set_leds(leds)
+        return {"leds": self._leds, "topic": self.full("leds")}
 
     def _graph(self, params: dict) -> dict:
         node = self.node
@@ -149,7 +324,37 @@ class RosBackend(Backend):
             topics.append({"name": name, "types": types, "publishers": node.count_publishers(name),
                            "subscribers": node.count_subscribers(name)})
         nodes = [f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces()]
-        return {"nodes": sorted(nodes), "topics": sorted(topics, key=lambda t: t["name"])}
+        result = {"nodes": sorted(nodes), "topics": sorted(topics, key=lambda t: t["name"])}
+        if not self._robot_nodes():
+            result["warning"] = NO_ROBOT_NODES
+        return result
+
+    def _status(self, params: dict) -> dict:
+        """Each bridged topic as the bridge sees it: for outputs whether they reach a subscriber,
+        for inputs whether anyone publishes them and how fresh the last message is."""
+        topics = []
+        for role, topic in self.profile.topics.items():
+            if topic is None:
+                continue
+            full = self.full(role)
+            entry = {"role": role, "topic": full, "type": topic.type}
+            if role in self._pubs:
+                entry["direction"] = "out"
+                entry["subscribers"] = self.node.count_subscribers(full)
+                entry["problem"] = self._why_unreached(role)
+            else:
+                entry["direction"] = "in"
+                entry["publishers"] = [i.topic_type for i in self.node.get_publishers_info_by_topic(full)]
+                if not entry["publishers"]:
+                    entry["problem"] = f"nobody publishes {full}"
+                elif topic.type not in entry["publishers"]:
+                    entry["problem"] = f"{full} is published as {', '.join(sorted(set(entry['publishers'])))}, not {topic.type}"
+                else:
+                    entry["problem"] = None
+            topics.append(entry)
+        robot_nodes = self._robot_nodes()
+        return {"profile": self.profile.name, "robot_nodes": sorted(robot_nodes), "topics": topics,
+                "problem": None if robot_nodes else NO_ROBOT_NODES}
 
     async def _echo(self, params: dict) -> dict:
         """Subscribe to any topic for a while: messages as maps (throttled), rate and bandwidth."""
@@ -197,6 +402,20 @@ class RosBackend(Backend):
                 "bandwidth_bps": sum(sizes) / span if span else 0.0,
                 "latency_ms": statistics.median(latencies) if latencies else None,
                 "samples": maps}
+
+
+def _ensure_duckietown_types() -> None:
+    """duckietown_msgs has no wheel: its typesupport is built from the definitions in
+    robot_agent/ros_types (make install-test and the Docker image do it ahead of time)."""
+    from ..ros_types import build
+
+    try:
+        build.ensure_built(log=log.warning)
+        importlib.invalidate_caches()
+        importlib.import_module("duckietown_msgs.msg")
+    except (build.BuildError, OSError, ImportError) as exc:
+        raise ImportError(f"the duckietown_msgs types are not installed and could not be built ({exc}); "
+                          "run `python -m robot_agent.ros_types.build`, or use --ros-profile generic") from None
 
 
 def _stamp_seconds(message: dict) -> float | None:

@@ -34,6 +34,7 @@ def wait(pred, timeout=10.0):
 folder = Path(tempfile.mkdtemp())
 sock = folder / "agent.sock"
 agent = subprocess.Popen([str(Path(sys.executable).parent / "robot-agent"), "--backend", "ros", "--robot", ROBOT,
+                          "--ros-profile", "generic",
                           "--listen", f"unix:{sock}", "--token-file", str(folder / "token")],
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 try:
@@ -173,15 +174,28 @@ try:
     graph = link2.call("ros.graph")
     out["graph_topics"] = {t["name"]: t["types"] for t in graph["topics"]}
     out["graph_nodes"] = graph["nodes"]
+    # a driver holding a constant command: the command topic carries the 10 Hz keep-alive
+    driving = threading.Event()
+
+    def drive_20hz():
+        while not driving.is_set():
+            link2.drive(0.1, 0.0)
+            time.sleep(0.05)
+
+    driver = threading.Thread(target=drive_20hz, daemon=True)
+    driver.start()
+    time.sleep(0.5)  # past the acceleration ramp, whose every step is a change (published at once)
     echo = link2.call("ros.echo", {"topic": f"/{ROBOT}/car_cmd_switch_node/cmd", "seconds": 1.0, "max_samples": 3},
                       timeout=5)
     out["echo"] = {"type": echo["type"], "rate_hz": echo["rate_hz"], "samples": echo["samples"][:1]}
-    link2.stop()
-    # shutdown of the agent publishes a zero
+    # shutdown of the agent while someone drives publishes a zero
     before_stop = time.time()
+    driving.set()
+    driver.join()
     agent.terminate()
     agent.wait(timeout=10)
     wait(lambda: False, timeout=0.5)
+    link2.stop()
     out["zero_on_shutdown"] = any(t > before_stop and x == 0 for t, x, z in received_cmds)
 finally:
     if agent.poll() is None:
