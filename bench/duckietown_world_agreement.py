@@ -9,7 +9,7 @@ duckietown-world needs Python 3.8, so it runs in .venv-dtworld (scripts/setup-dt
 as a child process (bench/duckietown_world_oracle.py) fed JSON on stdin.
 
     .venv/bin/python bench/duckietown_world_agreement.py [--poses 150] [--uniform 100] [--drives 3]
-        [--seed 1] [--json bench/out/duckietown_world_agreement.json]
+        [--drive-seconds 20] [--seed 1] [--json bench/out/duckietown_world_agreement.json]
 
 Exit status 1 when any compared quantity differs by more than 1 % (see TOLERANCE).
 """
@@ -158,6 +158,7 @@ def main(argv=None) -> int:
     ap.add_argument("--poses", type=int, default=150, help="lane-guided random poses per map")
     ap.add_argument("--uniform", type=int, default=100, help="uniform random poses per map")
     ap.add_argument("--drives", type=int, default=3, help="random drives per map")
+    ap.add_argument("--drive-seconds", type=float, default=20.0, help="length of each drive")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", type=Path, help="also write the full report here")
     args = ap.parse_args(argv)
@@ -166,7 +167,7 @@ def main(argv=None) -> int:
     for path in MAPS:
         m = load_map(path)
         poses = lane_guided_poses(m, rng, args.poses) + uniform_poses(m, rng, args.uniform)
-        drives = [random_drive(m, rng) for _ in range(args.drives)]
+        drives = [random_drive(m, rng, args.drive_seconds) for _ in range(args.drives)]
         answer = oracle(path, poses, drives)
         pose_stats = compare_poses(m, poses, answer["poses"])
         metric_rows = compare_metrics(m, answer["tile_size"], drives, answer["metrics"])
@@ -181,7 +182,7 @@ def main(argv=None) -> int:
                   f"max rel {100 * pose_stats['max_rel'][key]:.3g} %, outside 1 %: {pose_stats['disagreements'][key]}")
         for ex in pose_stats["examples"]:
             print("   example:", ex)
-        print(f"   metrics on {len(drives)} drives of {len(drives[0])} samples:")
+        print(f"   metrics on {len(drives)} drives of {args.drive_seconds:g} s at 10 Hz:")
         for r in metric_rows:
             print(f"   {r['metric']:22s} ours {r['ours']:10.5f}  duckietown-world {r['duckietown_world']:10.5f}"
                   f"  {'ok' if r['agree'] else 'DIFFERS'}")

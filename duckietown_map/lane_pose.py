@@ -83,11 +83,15 @@ def project(segment: LaneSegment, x: float, y: float, yaw: float) -> LanePose:
 
 
 def lane_poses(m: DuckietownMap, x: float, y: float, yaw: float) -> list[LanePose]:
-    """The pose relative to every lane of the tile under (x, y); empty off the road."""
-    tile = m.tile_at(x, y)
-    if tile is None:
-        return []
-    return [project(s, x, y, yaw) for s in m.lanes.lanes_on(tile.i, tile.j)]
+    """The pose relative to every lane of the tile(s) under (x, y); empty off the road.
+
+    A point on the edge between two tiles is on both (as in duckietown-world), so the end of
+    one lane and the start of the next are both found whichever way the division rounds.
+    """
+    eps = 1e-9
+    cols = {math.floor(x / m.tile_size - eps), math.floor(x / m.tile_size + eps)}
+    rows = {math.floor(y / m.tile_size - eps), math.floor(y / m.tile_size + eps)}
+    return [project(s, x, y, yaw) for i in sorted(cols) for j in sorted(rows) for s in m.lanes.lanes_on(i, j)]
 
 
 def lane_pose(m: DuckietownMap, x: float, y: float, yaw: float) -> LanePose | None:

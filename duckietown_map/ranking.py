@@ -2,8 +2,8 @@
 
 Scores are compared in priority order; two values closer than the score's tolerance tie and
 the comparison falls through to the next score. Because such ties are not transitive (0 ~ 0.5
-~ 1.0 but 0 < 1.0 with tolerance 0.62), the rank of a candidate is 1 + the number of candidates
-that beat it: well defined whatever the order of the input.
+~ 1.0 but 0 < 1.0 with tolerance 0.62, and cycles are possible), candidates are ordered by
+how many others beat them: well defined whatever the order of the input.
 """
 
 from __future__ import annotations
@@ -73,8 +73,10 @@ class Ranked:
 
 
 def rank(candidates: Mapping[str, Mapping[str, float]], scores: Sequence[Score]) -> list[Ranked]:
-    """Candidates (name -> score values) best first; rank = 1 + how many candidates beat it, so ties share a rank.
+    """Candidates (name -> score values) best first.
 
+    A candidate's rank is 1 + the number of candidates beaten by fewer others than it, so
+    candidates beaten equally often tie (three that beat each other in a cycle all rank 1).
     Within a rank, candidates are listed by their raw values in priority order, then by name.
     """
     names = list(candidates)
@@ -90,7 +92,8 @@ def rank(candidates: Mapping[str, Mapping[str, float]], scores: Sequence[Score])
             vals.append(math.inf if math.isnan(v) else (-v if s.higher_is_better else v))
         return beaten_by[name], vals, name
 
-    return [Ranked(n, beaten_by[n] + 1, {s.key: float(candidates[n][s.key]) for s in scores})
+    ranks = {n: 1 + sum(beaten_by[o] < beaten_by[n] for o in names) for n in names}
+    return [Ranked(n, ranks[n], {s.key: float(candidates[n][s.key]) for s in scores})
             for n in sorted(names, key=raw_order)]
 
 
