@@ -47,6 +47,11 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e ".[test,ros]"
 	touch $@ $(VENV)/.installed
 
+# duckietown_msgs has no wheel: generate and compile its typesupport into the venv (needs cc/c++)
+$(VENV)/.ros-types: robot_agent/ros_types/build.py $(wildcard robot_agent/ros_types/*/msg/*.msg) $(VENV)/.installed-test
+	$(BIN)/python -m robot_agent.ros_types.build
+	touch $@
+
 install: vendor $(VENV)/.installed
 
 # The real AIDO peers (agent wrapper and protocols), in their own environment as in a challenge.
@@ -63,7 +68,7 @@ $(CODE_SERVER): | check-prereqs
 
 install-code-server: $(CODE_SERVER)
 
-install-test: vendor system-test-deps $(VENV)/.installed-test $(AIDO_VENV)/.installed $(CODE_SERVER)
+install-test: vendor system-test-deps $(VENV)/.installed-test $(VENV)/.ros-types $(AIDO_VENV)/.installed $(CODE_SERVER)
 
 # As root on Debian/Ubuntu, install what the tests drive for real when it is missing.
 system-test-deps:
