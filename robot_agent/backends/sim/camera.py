@@ -46,6 +46,10 @@ class Camera:
         self._sky_mask = (~ground | far).astype(np.uint8)
         sky = np.linspace(200, 120, height, dtype=np.float32)[:, None, None]
         self._sky_img = np.ascontiguousarray(np.broadcast_to(np.concatenate([sky * 1.0, sky * 0.95, sky * 0.85], axis=2), (height, width, 3)).astype(np.uint8))
+        # rows above the first one that shows ground are all sky: only the rows below are mapped
+        self._row0 = int(np.argmax(~self._sky_mask.astype(bool).all(axis=1)))
+        self._gx, self._gy = self._gx[self._row0:].copy(), self._gy[self._row0:].copy()
+        self._ground_sky_mask = self._sky_mask[self._row0:].copy()
         self._floor = np.array(COLORS["floor"], np.uint8)
         # sensor noise: a few seeded patterns, cycled (cheaper than drawing noise per frame)
         self._noise = [cv2.resize(self.rng.integers(0, 7, (height // 8, width // 8), dtype=np.uint8),
@@ -57,13 +61,15 @@ class Camera:
                others: list[tuple[float, float, float]] = ()) -> np.ndarray:
         """The view from pose (x, y, yaw); ``others``: the poses of the other robots in the room."""
         c, s = math.cos(yaw), math.sin(yaw)
-        wx = x + c * self._gx - s * self._gy
-        wy = y + s * self._gx + c * self._gy
-        map_x = wx * PX_PER_M
-        map_y = (self.world.n_rows * self.world.tile_size - wy) * PX_PER_M
-        img = cv2.remap(self.texture, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                        borderValue=tuple(int(v) for v in self._floor))
-        cv2.copyTo(self._sky_img, self._sky_mask, img)
+        # texture pixel of each ground point: an affine map of its robot-frame coordinates
+        north = self.world.n_rows * self.world.tile_size
+        map_x = cv2.addWeighted(self._gx, c * PX_PER_M, self._gy, -s * PX_PER_M, x * PX_PER_M)
+        map_y = cv2.addWeighted(self._gx, -s * PX_PER_M, self._gy, -c * PX_PER_M, (north - y) * PX_PER_M)
+        img = self._sky_img.copy()
+        ground = img[self._row0:]
+        cv2.remap(self.texture, map_x, map_y, cv2.INTER_LINEAR, dst=ground, borderMode=cv2.BORDER_CONSTANT,
+                  borderValue=tuple(int(v) for v in self._floor))
+        cv2.copyTo(self._sky_img[self._row0:], self._ground_sky_mask, ground)
         if others:
             self._draw_robots(img, x, y, yaw, others)
         gain = min(max(0.0, float(illumination)), 4.0)
