@@ -223,3 +223,19 @@ def test_streams_are_produced_only_while_wanted():
             await backend.stop()
 
     asyncio.run(scenario())
+
+
+def test_lab_names_and_addresses():
+    from robot_agent.backends.sim.lab_agents import for_robot, robot_names
+
+    assert robot_names("duckiebot", 3, None) == NAMES
+    assert robot_names("x", None, "a, b") == ["a", "b"] and robot_names("solo", None, None) == ["solo"]
+    for lab, robots, problem in ((0, None, "between 1 and 20"), (None, "a,a", "distinct"), (None, "a,,b", "distinct")):
+        with pytest.raises(ValueError, match=problem):
+            robot_names("duckiebot", lab, robots)
+    assert for_robot("unix:/run/{robot}.sock", "duckiebot2", 1) == "unix:/run/duckiebot2.sock"
+    assert for_robot("tcp:127.0.0.1:7000", "duckiebot3", 2) == "tcp:127.0.0.1:7002"
+    assert for_robot("tcp:[::1]:7000", "b", 1) == "tcp:[::1]:7001"
+    assert for_robot("unix:/run/a.sock", "duckiebot", 0) == "unix:/run/a.sock"
+    with pytest.raises(ValueError, match=r"need \{robot\}"):
+        for_robot("unix:/run/a.sock", "duckiebot2", 1)
