@@ -10,6 +10,7 @@ from .ros_profiles import TWIST, TWIST2D_STAMPED, TWIST_STAMPED, WHEELS_CMD_STAM
 
 KEEPALIVE_S = 0.1  # a constant non-zero command is repeated at 10 Hz (robot-side timeouts)
 FINAL_ZEROS_S = 0.25  # after stopping, zeros for this long (3 messages), then silence
+SLACK_S = 0.005  # the control loop's ticks jitter: 99.9 ms after the last send counts as due
 
 
 class DriveGate:
@@ -31,9 +32,9 @@ class DriveGate:
         if value != self._last:
             send = True
         elif moving:
-            send = now - self._sent_at >= self.keepalive_s
+            send = now - self._sent_at >= self.keepalive_s - SLACK_S
         elif self._stopped_at is not None and now - self._stopped_at < self.final_zeros_s:
-            send = now - self._sent_at >= self.keepalive_s
+            send = now - self._sent_at >= self.keepalive_s - SLACK_S
         else:
             self._stopped_at = None
             send = False

@@ -39,7 +39,7 @@ ROLE_TYPES = {
 # The command line's short names for the drive types (--ros-cmd-type).
 DRIVE_TYPE_NAMES = {"twist2d_stamped": TWIST2D_STAMPED, "wheels_cmd_stamped": WHEELS_CMD_STAMPED,
                     "twist_stamped": TWIST_STAMPED, "twist": TWIST}
-_NAME = re.compile(r"^[A-Za-z_~][A-Za-z0-9_/~]*$")
+_NAME = re.compile(r"^/?[A-Za-z_~][A-Za-z0-9_/~]*$")
 
 
 @dataclass(frozen=True)
