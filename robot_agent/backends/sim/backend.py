@@ -6,7 +6,6 @@ produced only while someone wants them."""
 from __future__ import annotations
 
 import asyncio
-import math
 import time
 from typing import Any
 
