@@ -5,6 +5,7 @@ between robots. Each robot's SimBackend is a view onto one robot of the lab."""
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 import time
 from dataclasses import dataclass
@@ -15,6 +16,7 @@ import numpy as np
 from .robot import BODY_BACK, BODY_LENGTH, BODY_WIDTH, ROBOT_RADIUS, SimRobot, bodies_overlap
 from .world import DuckietownMap
 
+log = logging.getLogger("robot_agent.sim")
 PHYSICS_DT = 0.01
 MAX_LIGHTS = 4.0
 CONTACT_HOLD_S = 0.2  # a contact ends after this long without touching (no flicker of events)
@@ -191,7 +193,10 @@ class SimLab:
 
     def _emit(self, robot: str, name: str, data: dict) -> None:
         for sink in self._sinks[robot]:
-            sink(name, data)
+            try:
+                sink(name, data)
+            except Exception:  # a failing listener must not stop the lab's clock
+                log.exception("%s: delivering the %s event failed", robot, name)
 
 
 def _pose_from(pose, where: str) -> tuple[float, float, float]:
