@@ -1,26 +1,28 @@
-"""The public API for packages. A package imports only from here (see docs/packages.md)."""
+"""The public API for packages. A package imports only from here (see docs/packages.md); the
+rule is enforced by import-linter (pyproject.toml, tests/unit/test_import_rules.py)."""
 
 from flask_login import current_user as current_principal
+from robot_link.ratelimit import TokenBucket
 
-from .auth.audit import record as _record
+from . import __version__, admin
 from .auth.permissions import AccessDenied, check, public, require, require_dynamic
 from .cms.hookspecs import hookimpl
 from .cms.package import Package, PackageError
+from .core_settings import CoreSettings
+from .errors import Conflict, DomainError, Forbidden, Invalid, NotFound, RateLimited, Unavailable, socket_error
+from .robots.handle import Robot
+from .robots.link import LinkError
 from .storage import Migration
 from .web.direct_emit import BinaryEvent, Channel
-from .web.realtime import PackageNamespace, socket_principal, still_valid
+from .web.raw_connection import client_socket, served_directly
+from .web.realtime import PackageNamespace, realtime_connections, socket_principal, still_valid
 from .web.rest import ApiBlueprint, ApiError, ApiModel, not_found
 from .web.security import allow_framing_from, same_origin_only
 
 
 def audit(action: str, target: str = "", *, ok: bool = True, **detail) -> None:
     """Add an entry to the audit log, as the current principal, from a request or event."""
-    from flask import request
-
-    from .state import state
-
-    actor = getattr(current_principal, "name", "system") if current_principal else "system"
-    _record(state().db, actor, action, target, ok=ok, ip=request.remote_addr or "", **detail)
+    admin.accounts.record(current_principal, action, target, ok=ok, **detail)
 
 
 def direct_channel(namespace: str, sid: str) -> Channel | None:
@@ -33,9 +35,17 @@ def direct_channel(namespace: str, sid: str) -> Channel | None:
     return direct.channel(namespace, sid) if direct is not None else None
 
 
+def server_health() -> dict:
+    """This dashboard's machine (the host record robot agents report too) and process."""
+    from .health import server_health as measure
+
+    return measure(realtime_connections())
+
+
 def support_snapshot() -> dict:
-    """For support bundles: this installation's configuration and settings file, its packages
-    and their state, and the secret values the caller must redact from what it collects."""
+    """For support bundles: this installation's configuration and settings file and its
+    packages, and ``redact(text)``, which hides the installation's secret values (its secret
+    key, the robot link token) in text: the values themselves are not handed out."""
     from .config import read_settings_file
     from .state import state
 
@@ -44,13 +54,22 @@ def support_snapshot() -> dict:
     secrets = {st.secret_key}
     if config.robot_token_file and config.robot_token_file.exists():
         secrets.add(config.robot_token_file.read_text().strip())
+    ordered = sorted((s for s in secrets if len(s) >= 6), key=len, reverse=True)
+
+    def redact(text: str, placeholder: str = "<redacted>") -> str:
+        for secret in ordered:
+            text = text.replace(secret, placeholder)
+        return text
+
     return {"config": config.model_dump(mode="json"), "settings_file": read_settings_file(config.settings_file),
-            "packages": st.registry.all_described(), "secrets": {s for s in secrets if s}}
+            "packages": st.registry.all_described(), "redact": redact}
 
 
 __all__ = [
-    "AccessDenied", "ApiBlueprint", "ApiError", "ApiModel", "BinaryEvent", "Channel", "Migration", "Package", "PackageError",
-    "PackageNamespace", "allow_framing_from", "audit", "check", "current_principal", "direct_channel", "hookimpl", "not_found", "public",
-    "require", "require_dynamic", "same_origin_only", "socket_principal", "still_valid",
-    "support_snapshot",
+    "AccessDenied", "ApiBlueprint", "ApiError", "ApiModel", "BinaryEvent", "Channel", "Conflict", "CoreSettings",
+    "DomainError", "Forbidden", "Invalid", "LinkError", "Migration", "NotFound", "Package", "PackageError",
+    "PackageNamespace", "RateLimited", "Robot", "TokenBucket", "Unavailable", "__version__", "admin", "allow_framing_from", "audit",
+    "check", "client_socket", "current_principal", "direct_channel", "hookimpl", "not_found", "public",
+    "realtime_connections", "require", "require_dynamic", "same_origin_only", "served_directly", "server_health",
+    "socket_error", "socket_principal", "still_valid", "support_snapshot",
 ]

@@ -45,7 +45,7 @@ def create_app(config: Config | None = None) -> Flask:
     migrate(db, "core", CORE_MIGRATIONS)
     roles.ensure_builtin_roles(db)
 
-    registry = _load_packages(config)
+    registry = _load_packages(config, [r["name"] for r in roles.list_roles(db)])
     st = DashboardState(config=config, db=db, registry=registry, secret_key=app.config["SECRET_KEY"])
     app.extensions[EXTENSION] = st
 
@@ -94,7 +94,7 @@ def _robots(config: Config, st: DashboardState):
     return Robots(config.robots, read_token(config.robot_token_file), on_change=changed, tls_ca=config.robot_tls_ca)
 
 
-def _load_packages(config: Config) -> Registry:
+def _load_packages(config: Config, known_roles: list[str]) -> Registry:
     registry = Registry()
     candidates, broken = loader.discover(config.effective_packages_dir, config.safe_mode)
     registry.broken.extend(broken)
@@ -102,6 +102,7 @@ def _load_packages(config: Config) -> Registry:
     for pkg in list(registry.active()):
         if pkg.id in RESERVED_IDS:
             pkg.fail(f"the id {pkg.id!r} is reserved by the dashboard")
+    registry.check_default_roles(known_roles)
     return registry
 
 
@@ -127,6 +128,7 @@ def _mount_packages(app: Flask, st: DashboardState) -> None:
                 st.socketio.on_namespace(ns)
         except Exception as exc:
             pkg.fail(f"cannot mount contributions: {loader.describe_exception(exc)}")
+    registry.check_requires()  # a package whose setup failed takes those that require it along
     owners = {bp.name: pkg for pkg in registry.packages.values() for bp in pkg._blueprints + pkg._mounts}
 
     @app.before_request

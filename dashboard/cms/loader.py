@@ -45,7 +45,7 @@ class Broken:
     def describe(self) -> dict:
         return {"id": self.id, "name": self.id, "version": "", "description": "", "source": self.source,
                 "state": self.state, "error": self.error, "folder": str(self.folder),
-                "permissions": [], "pages": [], "conditions": [], "has_settings": False}
+                "permissions": [], "pages": [], "conditions": [], "requires": [], "has_settings": False}
 
 
 def discover(packages_dir: Path | None, safe_mode: bool, extra_dirs: list[Path] = ()) -> tuple[list[Candidate], list[Broken]]:

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from packaging.specifiers import InvalidSpecifier, SpecifierSet
 
 SLUG = r"^[a-z][a-z0-9_]{1,31}$"
 VERB = r"^[a-z][a-z0-9_]{1,47}$"
-PERMISSION = r"^[a-z][a-z0-9_]{1,31}\.[a-z][a-z0-9_]{1,47}$"
 
 
 class _Strict(BaseModel):
@@ -46,6 +47,8 @@ class Manifest(_Strict):
     requires_dashboard: str = Field(">=0.1", description="PEP 440 specifier on robot-dashboard")
     hooks: str | None = Field(None, pattern=r"^[A-Za-z_][A-Za-z0-9_]*$",
                               description="Python module in the package folder (default: hooks if hooks.py exists)")
+    requires: list[Annotated[str, Field(pattern=SLUG)]] = Field(
+        default_factory=list, description="Ids of packages this one uses; unmet, it is disabled")
     conditions: list[str] = Field(default_factory=list)
     permissions: list[Permission] = Field(default_factory=list)
     pages: list[Page] = Field(default_factory=list)
@@ -70,6 +73,8 @@ class Manifest(_Strict):
         for page in self.pages:
             if "." not in page.permission and page.permission not in verbs:
                 raise ValueError(f"page {page.id!r}: permission {page.permission!r} is not declared")
+        if self.id in self.requires:
+            raise ValueError("a package cannot require itself")
         return self
 
     def permission_name(self, verb_or_name: str) -> str:

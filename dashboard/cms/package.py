@@ -16,6 +16,7 @@ if TYPE_CHECKING:
     from .registry import Registry
 
 ACTIVE, DISABLED, ERROR = "active", "disabled", "error"
+SETTINGS_VERSION_KEY = "settings_version"  # stored beside a package's values in the settings file
 
 
 class PackageError(Exception):
@@ -33,6 +34,7 @@ class Package:
         self.loaded = False  # hooks imported and set up in this process
         self.module: ModuleType | None = None
         self.settings_model: type[BaseModel] | None = None
+        self.settings_version = 1  # dashboard_settings_version, when the package implements it
         self.log = logging.getLogger(f"dashboard.pkg.{self.id}")
         self._registry = registry
         self._blueprints: list[Blueprint] = []
@@ -88,7 +90,8 @@ class Package:
 
     @property
     def robots(self):
-        """The robots this dashboard is linked to (``dashboard.robots.registry.Robots``)."""
+        """The robots this dashboard is linked to: ``.links``, ``.get(name)`` and
+        ``.statuses()``; each link is a ``dashboard.api.Robot``."""
         from ..state import state
 
         return state().robots
@@ -119,6 +122,12 @@ class Package:
     def static_url(self, filename: str) -> str:
         return url_for("cms.package_static", pkg=self.id, filename=filename)
 
+    def peer_static_url(self, package_id: str, filename: str) -> str:
+        """A static file of another package, which this one must list in ``requires``."""
+        if package_id not in self.manifest.requires:
+            raise PackageError(f"package {self.id!r} uses {package_id!r} without listing it in requires")
+        return url_for("cms.package_static", pkg=package_id, filename=filename)
+
     def emit(self, event: str, data: Any, namespace: str | None = None, **kwargs) -> None:
         from ..state import state
 
@@ -139,6 +148,6 @@ class Package:
             "source": self.source, "state": self.state, "error": self.error,
             "folder": str(self.folder),
             "permissions": [self.permission(p.verb) for p in m.permissions],
-            "pages": [p.id for p in m.pages], "conditions": list(m.conditions),
+            "pages": [p.id for p in m.pages], "conditions": list(m.conditions), "requires": list(m.requires),
             "has_settings": self.settings_model is not None,
         }

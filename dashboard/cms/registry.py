@@ -3,8 +3,10 @@ rest of the dashboard asks (which permissions exist, what is in the menu, is thi
 
 from __future__ import annotations
 
+import difflib
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Iterable
 
 import pluggy
@@ -12,7 +14,7 @@ from pydantic import BaseModel, ValidationError
 
 from . import hookspecs, loader
 from .manifest import Page
-from .package import ACTIVE, DISABLED, Package
+from .package import ACTIVE, DISABLED, SETTINGS_VERSION_KEY, Package
 
 log = logging.getLogger("dashboard.cms")
 
@@ -59,7 +61,59 @@ class Registry:
             if pkg.id in disabled and pkg.id != "core":
                 pkg.state = DISABLED
                 continue
+            missing = self._missing_templates(pkg)
+            if missing:
+                pkg.fail(missing)
+                continue
             self._load_hooks(pkg, cand)
+        self.check_requires()
+        self.check_page_permissions()
+
+    @staticmethod
+    def _missing_templates(pkg: Package) -> str | None:
+        for page in pkg.manifest.pages:
+            name = page.template or f"{page.id}.html"
+            if not (pkg.templates_dir / name).is_file():
+                return f"{loader.MANIFEST_FILE}: page {page.id!r}: its template templates/{name} does not exist"
+        return None
+
+    def check_requires(self) -> None:
+        """Disable every package whose required packages are not all active (repeatedly: one
+        disabled for this disables those that require it)."""
+        changed = True
+        while changed:
+            changed = False
+            for pkg in self.active():
+                for needed in pkg.manifest.requires:
+                    other = self.packages.get(needed)
+                    if other is None or not other.active:
+                        why = "not installed" if other is None else f"{other.state}"
+                        self._unload(pkg, f"{loader.MANIFEST_FILE}: requires package {needed!r}, which is {why}")
+                        changed = True
+                        break
+
+    def check_page_permissions(self) -> None:
+        """A page's permission of another package ('pkg.verb') must be one that package declares."""
+        known = set(self.permissions)
+        for pkg in self.active():
+            for page in pkg.manifest.pages:
+                name = pkg.manifest.permission_name(page.permission)
+                if name not in known:
+                    self._unload(pkg, f"{loader.MANIFEST_FILE}: page {page.id!r}: permission {name!r} "
+                                      "is not declared by any active package")
+                    break
+
+    def check_default_roles(self, known_roles: Iterable[str]) -> None:
+        """Default grants must name existing roles (else the grant would silently be dropped)."""
+        known = set(known_roles)
+        for pkg in self.active():
+            for perm in pkg.manifest.permissions:
+                unknown = sorted(set(perm.roles) - known)
+                if unknown:
+                    self._unload(pkg, f"{loader.MANIFEST_FILE}: permission {perm.verb!r}: unknown role "
+                                      f"{', '.join(map(repr, unknown))} (roles: {', '.join(sorted(known))})")
+                    break
+        self.check_requires()
 
     def _load_hooks(self, pkg: Package, cand: loader.Candidate) -> None:
         try:
@@ -67,13 +121,44 @@ class Registry:
             pkg.module = loader.import_hooks(pkg.manifest, cand)
             if pkg.module is not None:
                 self.pm.register(pkg.module, name=pkg.id)
+                misspelled = self._unknown_hooks(pkg)
+                if misspelled:
+                    return self._unload(pkg, misspelled)
             pkg.settings_model = self.call(pkg, "dashboard_settings_model")
+            pkg.settings_version = self.call(pkg, "dashboard_settings_version") or 1
             if pkg.settings_model is not None:
-                self._validate_settings(pkg, self._raw_settings.get(pkg.id, {}))
+                self._validate_settings(pkg, self._migrated_settings(pkg, dict(self._raw_settings.get(pkg.id, {}))))
             for name, fn in (self.call(pkg, "dashboard_conditions") or {}).items():
                 self.conditions[name] = fn
         except Exception as exc:
             self._unload(pkg, loader.describe_exception(exc))
+
+    def _unknown_hooks(self, pkg: Package) -> str | None:
+        """A hook name pluggy has no spec for is a typo that would be silently ignored."""
+        try:
+            self.pm.check_pending()
+            return None
+        except pluggy.PluginValidationError:
+            hooks = [n for n in dir(hookspecs) if n.startswith("dashboard_")]
+            unknown = sorted(c.name for c in self.pm.get_hookcallers(pkg.module) or [] if not c.has_spec())
+            hints = [f"{name!r}" + (f" (did you mean {close[0]!r}?)" if (close := difflib.get_close_matches(name, hooks, 1)) else "")
+                     for name in unknown]
+            return f"{Path(pkg.module.__file__).name}: unknown hook {', '.join(hints)}"
+
+    def _migrated_settings(self, pkg: Package, raw: dict[str, Any]) -> dict[str, Any]:
+        """Stored values at the package's current settings version (values written before
+        versions existed count as version 1)."""
+        stored = raw.pop(SETTINGS_VERSION_KEY, 1)
+        current = pkg.settings_version
+        if not raw or stored == current:
+            return raw
+        if not isinstance(stored, int) or stored > current:
+            raise ValueError(f"settings [packages.{pkg.id}] are version {stored!r}; this package knows up to {current}")
+        migrated = self.call(pkg, "dashboard_settings_migrate", values=raw, from_version=stored)
+        if not isinstance(migrated, dict):
+            raise ValueError(f"settings [packages.{pkg.id}] are version {stored}, the package's are {current}, "
+                             "and its dashboard_settings_migrate returned no values")
+        return migrated
 
     def _unload(self, pkg: Package, message: str) -> None:
         pkg.fail(message)
@@ -152,10 +237,6 @@ class Registry:
     def page_available(self, pkg: Package, page: Page) -> str | None:
         """None when the page can be shown, else why not."""
         failed = self.conditions_met([*pkg.manifest.conditions, *page.conditions])
-        return None if failed is None else f"condition {failed!r} is not met"
-
-    def package_inactive_reason(self, pkg: Package) -> str | None:
-        failed = self.conditions_met(pkg.manifest.conditions)
         return None if failed is None else f"condition {failed!r} is not met"
 
     def menu_for(self, principal, url_for: Callable[..., str]) -> list[tuple[str, list[MenuItem]]]:

@@ -11,7 +11,7 @@ from flask_wtf.csrf import CSRFError
 from werkzeug.exceptions import HTTPException
 
 from ..auth.permissions import AccessDenied, ReauthRequired, Unauthenticated
-from .rest import ApiError
+from ..errors import DomainError, error_body
 
 log = logging.getLogger("dashboard.web")
 
@@ -41,10 +41,11 @@ def _next_param() -> str:
 
 
 def register(app) -> None:
-    @app.errorhandler(ApiError)
-    def _api_error(exc: ApiError):
-        log.info("%s %s -> %s %s: %s", request.method, request.path, exc.status, exc.code, exc.message)
-        return error_response(exc.status, exc.code, exc.message, exc.details)
+    @app.errorhandler(DomainError)
+    def _domain_error(exc: DomainError):
+        body = error_body(exc)
+        log.info("%s %s -> %s %s: %s", request.method, request.path, body["status"], body["code"], body["message"])
+        return error_response(body["status"], body["code"], body["message"], body.get("details"))
 
     @app.errorhandler(AccessDenied)
     def _denied(exc: AccessDenied):

@@ -11,7 +11,8 @@ from flask_login import current_user
 from flask_socketio import Namespace, SocketIO
 
 from ..auth.identity import principal_for_credential
-from ..auth.permissions import AccessDenied, declared, require, socket_error
+from ..auth.permissions import AccessDenied, declared, require
+from ..errors import DomainError, NotFound, socket_error
 
 log = logging.getLogger("dashboard.realtime")
 _credentials: dict[tuple[str, str], str | None] = {}
@@ -38,6 +39,11 @@ def same_origin_or_embed(embed_origins):
 
 
 PRINCIPAL_REUSE_S = 1.0  # at most this long, and only while the database is unchanged
+
+
+def realtime_connections() -> int:
+    """Socket.IO connections open in this process, over every namespace."""
+    return len(_credentials)
 
 
 def socket_principal():
@@ -127,16 +133,19 @@ class PackageNamespace(Namespace):
         if self.package is not None and not self.package.active:
             if event == "connect":
                 return False
-            return {"ok": False, "error": {"code": "not_found", "message": "package is disabled", "status": 404}}
+            return socket_error(NotFound("package is disabled"))
         if event == "connect":
             return super().trigger_event(event, *args)
         handler = getattr(self, "on_" + event, None)
         if handler is None:
-            return {"ok": False, "error": {"code": "unknown_event", "message": f"no event {event!r}", "status": 404}}
+            return socket_error(NotFound(f"no event {event!r}", code="unknown_event"))
         if not declared(handler):
             log.error("refused event %s on %s: handler declares no permission", event, self.namespace)
             return socket_error(AccessDenied("this event declares no permission"))
-        return super().trigger_event(event, *args)
+        try:
+            return super().trigger_event(event, *args)
+        except (DomainError, AccessDenied) as exc:  # a handler's typed error is its reply
+            return socket_error(exc)
 
     def handlers(self) -> dict[str, object]:
         """Event name -> handler, for the docs and the permission-matrix test."""

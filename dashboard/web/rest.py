@@ -13,6 +13,7 @@ from flask import Blueprint, Response, jsonify, request
 from pydantic import BaseModel, ConfigDict, TypeAdapter, ValidationError
 
 from ..auth.permissions import public as mark_public
+from ..errors import DomainError, NotFound
 from ..auth.permissions import require
 
 
@@ -22,14 +23,17 @@ class ApiModel(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-class ApiError(Exception):
+class ApiError(DomainError):
+    """A REST error whose status the view states itself; services raise the typed errors of
+    ``dashboard.errors`` instead."""
+
     def __init__(self, status: int, code: str, message: str, details: Any = None):
-        super().__init__(message)
-        self.status, self.code, self.message, self.details = status, code, message, details
+        super().__init__(message, code=code, details=details)
+        self.status = status
 
 
-def not_found(what: str) -> ApiError:
-    return ApiError(404, "not_found", f"{what} not found")
+def not_found(what: str) -> NotFound:
+    return NotFound(f"{what} not found")
 
 
 @dataclass

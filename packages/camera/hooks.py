@@ -7,15 +7,15 @@ import socket
 import threading
 import time
 
-from .outq import unpack_outq
-
 from flask import Response, current_app, request, stream_with_context, url_for
 from pydantic import BaseModel, Field
 
-from dashboard.api import (ApiBlueprint, ApiError, ApiModel, PackageNamespace, current_principal, direct_channel, hookimpl,
-                           not_found, require, socket_principal, still_valid)
+from dashboard.api import (ApiBlueprint, ApiModel, Invalid, NotFound, PackageNamespace, Unavailable, client_socket,
+                           current_principal, direct_channel, hookimpl, not_found, require, served_directly,
+                           socket_principal, still_valid)
 
 from . import cameras, mjpeg_fanout, socket_fanout
+from .outq import unpack_outq
 
 BOUNDARY = "rdframe"
 RECHECK_S = 2.0  # open streams re-check their viewer's credentials this often
@@ -79,13 +79,6 @@ def _camera_or_404(package, robot: str, camera: str) -> cameras.Camera:
     return cam
 
 
-class _Handed(Response):
-    """The viewer's socket was served directly; the server must write nothing more on it."""
-
-    def __call__(self, environ, start_response):
-        raise ConnectionError("served by the MJPEG fan-out")  # Werkzeug drops the connection quietly
-
-
 def _serve_by_fanout(package, cam, sock, min_interval: float, principal, permission: str) -> Response:
     try:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, MJPEG_SEND_BUFFER)
@@ -93,7 +86,7 @@ def _serve_by_fanout(package, cam, sock, min_interval: float, principal, permiss
                       "Cache-Control: no-store\r\nX-Content-Type-Options: nosniff\r\nX-Accel-Buffering: no\r\n"
                       "Connection: close\r\n\r\n").encode())
     except OSError:
-        return _Handed()
+        return served_directly()
     writer = mjpeg_fanout.for_camera(cam.link, cam.stream, BOUNDARY)
     viewer = mjpeg_fanout.Viewer(sock, min_interval)
     writer.add(viewer)
@@ -108,7 +101,7 @@ def _serve_by_fanout(package, cam, sock, min_interval: float, principal, permiss
             sock.shutdown(socket.SHUT_RDWR)
         except OSError:
             pass
-    return _Handed()
+    return served_directly()
 
 
 def create_blueprint(package) -> ApiBlueprint:
@@ -125,7 +118,7 @@ def create_blueprint(package) -> ApiBlueprint:
         cam = _camera_or_404(package, robot, camera)
         frame = cam.link.latest.get(cam.stream) or cam.link.wait_newer(cam.stream, -1, 2.0)
         if frame is None:
-            raise ApiError(503, "no_frame", f"camera {cam.id} has sent no frame yet")
+            raise Unavailable(f"camera {cam.id} has sent no frame yet", code="no_frame")
         return Response(frame.payload, mimetype="image/jpeg",
                         headers={"X-Capture-Time": f"{frame.stamp:.6f}", "Cache-Control": "no-store"})
 
@@ -137,7 +130,7 @@ def create_blueprint(package) -> ApiBlueprint:
         cam = _camera_or_404(package, robot, camera)
         min_interval = 1.0 / query.fps if query.fps else 0.0
         viewer = current_principal._get_current_object()
-        sock = request.environ.get("werkzeug.socket")
+        sock = client_socket()
         if sock is not None and not query.width:  # the original bytes: one writer serves all viewers
             return _serve_by_fanout(package, cam, sock, min_interval, viewer, view)
         if sock is not None:  # a small send buffer: a slow viewer waits for the newest frame, not a backlog
@@ -187,14 +180,14 @@ class CameraNamespace(PackageNamespace):
     @require("camera.view")
     def on_watch(self, data=None):
         if not isinstance(data, dict) or not isinstance(data.get("camera"), str) or "/" not in data["camera"]:
-            return {"ok": False, "error": {"code": "invalid", "message": "give camera: 'robot/camera'", "status": 422}}
+            raise Invalid("give camera: 'robot/camera'")
         max_fps = data.get("max_fps")
         if max_fps is not None and (not isinstance(max_fps, (int, float)) or isinstance(max_fps, bool) or not 0 < max_fps <= 60):
-            return {"ok": False, "error": {"code": "invalid", "message": "max_fps must be in (0, 60]", "status": 422}}
+            raise Invalid("max_fps must be in (0, 60]")
         robot, camera = data["camera"].split("/", 1)
         cam = cameras.find(self.pkg.robots, robot, camera)
         if cam is None:
-            return {"ok": False, "error": {"code": "not_found", "message": f"no camera {data['camera']}", "status": 404}}
+            raise NotFound(f"no camera {data['camera']}")
         cameras.ensure_subscribed(cam)
         sid, key = request.sid, (request.sid, cam.id)
         with self._lock:

@@ -1,12 +1,7 @@
-"""Hooks of the core package: its settings model, its REST API and its pages' data."""
+"""Hooks of the core package: its settings model, its REST API and its pages' data, all through
+the public API (``dashboard.api.admin``), like any other package."""
 
-import platform
-import sys
-
-from dashboard import __version__
-from dashboard.api import current_principal, hookimpl
-from dashboard.auth import audit, embed_links, roles, tokens, users
-from dashboard.core_settings import CoreSettings
+from dashboard.api import CoreSettings, admin, current_principal, hookimpl
 
 from . import api
 
@@ -23,28 +18,25 @@ def dashboard_setup(package):
 
 @hookimpl
 def dashboard_page_context(package, page):
-    st = api.state()
+    accounts, embeds, installation = admin.accounts, admin.embeds, admin.installation
     if page == "users":
-        return {"users": users.list_users(st.db), "roles": roles.list_roles(st.db)}
+        return {"users": accounts.list_users(), "roles": accounts.list_roles()}
     if page == "roles":
-        return {"roles": roles.list_roles(st.db), "permissions": api.permission_catalogue(st)}
+        return {"roles": accounts.list_roles(), "permissions": accounts.permission_catalogue()}
     if page == "tokens":
         show_all = current_principal.can("core.admin_view")
-        return {"tokens": tokens.list_tokens(st.db, None if show_all else current_principal.user_id),
-                "roles": roles.list_roles(st.db), "show_all": show_all}
+        return {"tokens": accounts.list_tokens(current_principal, everyone=show_all),
+                "roles": accounts.list_roles(), "show_all": show_all}
     if page == "packages":
-        return {"packages": st.registry.all_described()}
+        return {"packages": installation.describe_packages()}
     if page == "settings":
-        return {"forms": api.settings_forms(st)}
+        return {"forms": installation.settings_forms()}
     if page == "embeds":
-        return {"links": embed_links.list_links(st.db), "roles": roles.list_roles(st.db),
-                "pages": api.embeddable_pages(st)}
+        return {"links": embeds.list_links(), "roles": accounts.list_roles(), "pages": embeds.embeddable_pages()}
     if page == "audit":
-        return {"entries": audit.recent(st.db, 300)}
+        return {"entries": accounts.recent_audit(300)}
     if page == "about":
-        return {"version": __version__, "python": sys.version.split()[0], "platform": platform.platform(),
-                "packages": st.registry.all_described(), "database": st.db.engine.dialect.name,
-                "async_mode": st.config.async_mode}
+        return installation.about()
     if page == "account":
-        return {"me": users.get_user(st.db, current_principal.name)}
+        return {"me": accounts.find_user(current_principal.name)}
     return {}

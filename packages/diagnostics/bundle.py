@@ -13,6 +13,7 @@ import time
 import zipfile
 from collections import deque
 from importlib import metadata
+from typing import Callable
 
 SECRET_KEY = re.compile(r"(secret|token|password|passwd|key|credential|cookie|auth)", re.I)
 SECRET_VALUE = re.compile(r"\b(rd[te]_[A-Za-z0-9._~+/=-]{8,})")  # the dashboard's own token formats
@@ -35,23 +36,21 @@ class RecentLogs(logging.Handler):
             pass
 
 
-def redact(value, secrets: set[str]):
-    """Settings-like data with every secret-looking key and every known secret value hidden."""
+def redact(value, hide: Callable[[str, str], str]):
+    """Settings-like data with every secret-looking key and every known secret value hidden
+    (``hide(text, placeholder)`` replaces the installation's secret values)."""
     if isinstance(value, dict):
-        return {k: (REDACTED if SECRET_KEY.search(str(k)) and v not in (None, "", [], {}) else redact(v, secrets))
+        return {k: (REDACTED if SECRET_KEY.search(str(k)) and v not in (None, "", [], {}) else redact(v, hide))
                 for k, v in value.items()}
     if isinstance(value, list):
-        return [redact(v, secrets) for v in value]
+        return [redact(v, hide) for v in value]
     if isinstance(value, str):
-        return redact_text(value, secrets)
+        return redact_text(value, hide)
     return value
 
 
-def redact_text(text: str, secrets: set[str]) -> str:
-    for secret in sorted(secrets, key=len, reverse=True):
-        if len(secret) >= 6:
-            text = text.replace(secret, REDACTED)
-    return SECRET_VALUE.sub(REDACTED, text)
+def redact_text(text: str, hide: Callable[[str, str], str]) -> str:
+    return SECRET_VALUE.sub(REDACTED, hide(text, REDACTED))
 
 
 def versions(packages: list[dict]) -> dict:
@@ -69,19 +68,19 @@ def versions(packages: list[dict]) -> dict:
 
 
 def build(*, settings: dict, packages: list[dict], logs: list[str], checks: list[dict], health: dict,
-          events: list[dict], secrets: set[str]) -> bytes:
+          events: list[dict], hide: Callable[[str, str], str]) -> bytes:
     buf = io.BytesIO()
     docs = {
         "versions.json": versions(packages),
-        "settings.json": redact(settings, secrets),
+        "settings.json": redact(settings, hide),
         "checks.json": checks,
-        "health.json": redact(health, secrets),
+        "health.json": redact(health, hide),
         "events.json": events,
     }
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
         for name, doc in docs.items():
-            zf.writestr(name, redact_text(json.dumps(doc, indent=2, default=str), secrets))
-        zf.writestr("logs.txt", redact_text("\n".join(logs) + "\n", secrets))
+            zf.writestr(name, redact_text(json.dumps(doc, indent=2, default=str), hide))
+        zf.writestr("logs.txt", redact_text("\n".join(logs) + "\n", hide))
         zf.writestr("README.txt", f"robot-dashboard support bundle, made {time.strftime('%Y-%m-%d %H:%M:%S %Z')}.\n"
                                   "Secrets (keys named like secret/token/password/key, and token values) "
                                   f"are replaced by {REDACTED}.\n")

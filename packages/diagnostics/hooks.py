@@ -7,14 +7,14 @@ import logging
 import time
 from typing import Any
 
-from flask import Response, current_app, url_for
+from flask import Response, url_for
 from pydantic import BaseModel, Field
 
 from dashboard.api import ApiBlueprint, ApiError, Migration, audit, current_principal, hookimpl, not_found, \
-    support_snapshot
+    server_health, support_snapshot
 
 from . import bundle
-from .health import dashboard_health, robot_health
+from .health import robot_health
 from .monitor import Monitor, create_events_table
 from .settings import Settings
 
@@ -132,7 +132,7 @@ def create_api(package, monitor: Monitor) -> ApiBlueprint:
     @api.get("/health", permission=view, response=DiagnosticsHealth,
              summary="Health of the dashboard's machine and process, and of every robot's host")
     def health():
-        return {"dashboard": dashboard_health(current_app.extensions["socketio"]), "robots": robot_health(package.robots)}
+        return {"dashboard": server_health(), "robots": robot_health(package.robots)}
 
     @api.get("/checks", permission=view, response=list[Check],
              summary="Every diagnostic check with its status (ok, warn, fail, unknown) and value")
@@ -173,9 +173,9 @@ def create_api(package, monitor: Monitor) -> ApiBlueprint:
         data = bundle.build(
             settings={"config": snap["config"], "settings_file": snap["settings_file"]},
             packages=snap["packages"], logs=list(_logs.lines), checks=monitor.evaluate(),
-            health={"dashboard": dashboard_health(current_app.extensions["socketio"]),
+            health={"dashboard": server_health(),
                     "robots": robot_health(package.robots)},
-            events=monitor.events(200), secrets=snap["secrets"])
+            events=monitor.events(200), hide=snap["redact"])
         audit("diagnostics.bundle", "support bundle")
         name = time.strftime("robot-dashboard-support-%Y%m%d-%H%M%S.zip")
         return Response(data, mimetype="application/zip",

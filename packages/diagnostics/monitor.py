@@ -12,8 +12,10 @@ from collections import deque
 import psutil
 from sqlalchemy import text
 
+from dashboard.api import server_health
+
 from . import checks, illumination
-from .health import dashboard_health, robot_health
+from .health import robot_health
 
 HISTORY_POINTS = 600  # ten minutes at one point per second
 TICK_S = 0.5  # at most this long between looks (app gone, robots unlinked)
@@ -123,9 +125,7 @@ class Monitor:
     # -- checks and the event log ----------------------------------------------------------
     def evaluate(self) -> list[dict]:
         self.robots = robot_health(self.pkg.robots)
-        from flask import current_app
-
-        result = checks.evaluate(self.settings, dashboard_health(current_app.extensions["socketio"]), self.robots,
+        result = checks.evaluate(self.settings, server_health(), self.robots,
                                  self.camera_states(), self.illumination_report())
         # An event when a check's status changes, or its verdict (unstable -> too_dark).
         state = lambda c: (c["status"], c["value"] if isinstance(c["value"], str) else None)  # noqa: E731

@@ -2,7 +2,7 @@
 
 import socket
 
-from packages.diagnostics.health import open_sockets
+from dashboard.health import open_sockets
 
 
 def test_open_sockets_counts_this_process_sockets_and_nothing_else(tmp_path):

@@ -133,7 +133,7 @@
         ...h.robots.map((r) => hostRow(`${r.name} (${r.status})`, r.host, r.battery)));
       const p = h.dashboard.process;
       document.getElementById("process").textContent =
-        `Dashboard process: ${mb(p.rss)} resident, ${p.threads} threads, ${fmt(p.open_sockets, 0)} sockets, ${p.socketio_clients} realtime clients`;
+        `Dashboard process: ${mb(p.rss)} resident, ${p.threads} threads, ${fmt(p.open_sockets, 0)} sockets, ${p.realtime_connections} realtime connections`;
     } catch (e) { /* retry */ }
   }
 
