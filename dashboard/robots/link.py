@@ -1,7 +1,10 @@
 """A robot link client: connects to one agent, keeps connecting with backoff, measures the
 round trip, keeps the newest value of each subscribed stream, and answers calls.
 
-Runs in its own thread; everything it exposes is safe to use from request handlers.
+Runs in two threads: the reader (the socket: drive acknowledgements, replies, events, pings)
+and the stream thread, which runs stream callbacks with each stream's newest value, so work a
+callback does (sending camera frames to viewers) never delays a drive acknowledgement.
+Everything it exposes is safe to use from request handlers (see dashboard/robots/handle.py).
 """
 
 from __future__ import annotations
@@ -53,6 +56,9 @@ class RobotLink:
         self._new_data = threading.Condition()
         self.events: deque[Event] = deque(maxlen=100)
         self._subs: dict[str, list[Callable[[Data], None]]] = {}
+        self._for_callbacks: dict[str, Data] = {}  # stream -> newest value its callbacks have not seen
+        self._callbacks_due = threading.Condition()
+        self._stream_thread: threading.Thread | None = None
         self._on_demand: dict[str, float] = {}  # stream -> when it was last read (monotonic)
         self._event_listeners: list[Callable[[Event], None]] = []
         self._acks: dict[int, DriveAck] = {}
@@ -72,14 +78,20 @@ class RobotLink:
 
     def start(self) -> "RobotLink":
         self._thread = threading.Thread(target=self._run, name=f"robot-link {self.address}", daemon=True)
+        self._stream_thread = threading.Thread(target=self._run_callbacks, name=f"robot-link streams {self.address}",
+                                               daemon=True)
         self._thread.start()
+        self._stream_thread.start()
         return self
 
     def stop(self) -> None:
         self._stop.set()
         self._close_socket()
-        if self._thread:
-            self._thread.join(timeout=5)
+        with self._callbacks_due:
+            self._callbacks_due.notify_all()
+        for thread in (self._thread, self._stream_thread):
+            if thread:
+                thread.join(timeout=5)
 
     def wait_online(self, timeout: float = 10) -> bool:
         deadline = time.monotonic() + timeout
@@ -322,11 +334,10 @@ class RobotLink:
                 size = len(msg.payload) if isinstance(msg.payload, (bytes, bytearray)) else 0
                 self._arrivals.setdefault(msg.stream, deque(maxlen=RATE_SAMPLES)).append((now, size))
                 self._new_data.notify_all()
-            for callback in list(self._subs.get(msg.stream, ())):
-                try:
-                    callback(msg)
-                except Exception:
-                    log.exception("stream listener for %s failed", msg.stream)
+            if self._subs.get(msg.stream):
+                with self._callbacks_due:  # a value the callbacks have not reached yet is replaced
+                    self._for_callbacks[msg.stream] = msg
+                    self._callbacks_due.notify()
         elif isinstance(msg, Pong):
             now = time.time()
             rtt = now - msg.sent
@@ -355,6 +366,20 @@ class RobotLink:
                     log.exception("event listener failed")
         elif isinstance(msg, Error):
             log.warning("agent %s reports %s: %s", self.name, msg.code, msg.message)
+
+    def _run_callbacks(self) -> None:
+        """The stream thread: each stream's callbacks with its newest value, off the reader."""
+        while not self._stop.is_set():
+            with self._callbacks_due:
+                while not self._for_callbacks and not self._stop.is_set():
+                    self._callbacks_due.wait()
+                due, self._for_callbacks = self._for_callbacks, {}
+            for stream, msg in due.items():
+                for callback in list(self._subs.get(stream, ())):
+                    try:
+                        callback(msg)
+                    except Exception:
+                        log.exception("stream listener for %s failed", stream)
 
     def _socket(self) -> socket.socket:
         sock = self._sock  # stop() may clear it from another thread
