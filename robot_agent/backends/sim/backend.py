@@ -120,7 +120,7 @@ class SimBackend(Backend):
                 await asyncio.sleep(IDLE_POLL_S)
                 next_t = time.monotonic()
                 continue
-            next_t += period
+            next_t = max(next_t + period, time.monotonic())  # late: the next frame now, no burst
             s = self.sim.state
             stamp = time.time()
             jpeg = await asyncio.to_thread(self._render, s.x, s.y, s.yaw, self.illumination,
@@ -156,5 +156,5 @@ class SimBackend(Backend):
                 continue
             pose = self.lab.localize(self.robot)
             self._hub.publish(LOCALIZATION_STREAM, pose, pose["t"], "map")
-            next_t += period
+            next_t = max(next_t + period, time.monotonic())
             await asyncio.sleep(max(0.001, next_t - time.monotonic()))

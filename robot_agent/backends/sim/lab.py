@@ -18,6 +18,7 @@ from .world import DuckietownMap
 
 log = logging.getLogger("robot_agent.sim")
 PHYSICS_DT = 0.01
+MAX_CATCH_UP_S = 0.1
 MAX_LIGHTS = 4.0
 CONTACT_HOLD_S = 0.2  # a contact ends after this long without touching (no flicker of events)
 # Two bodies can touch only when their origins are closer than this (twice the farthest corner).
@@ -81,7 +82,8 @@ class SimLab:
         next_t = time.monotonic()
         while True:
             self.step(PHYSICS_DT)
-            next_t += PHYSICS_DT
+            # real time, catching up at most MAX_CATCH_UP_S after a stall (then the clock slips)
+            next_t = max(next_t + PHYSICS_DT, time.monotonic() - MAX_CATCH_UP_S)
             await asyncio.sleep(max(0.0, next_t - time.monotonic()))
 
     # -- physics --------------------------------------------------------------------------------
