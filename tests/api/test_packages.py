@@ -1,7 +1,9 @@
 """Package loading: good, invalid, crashing, incompatible, condition false, folder, safe mode."""
 
-from helpers import BROKEN, HELLO
+import pytest
+from helpers import BROKEN, HELLO, cli
 
+from dashboard.api import PackageError
 from dashboard.state import EXTENSION
 
 
@@ -113,3 +115,92 @@ def test_installed_distribution_package_via_entry_point(make_app, tmp_path, monk
     assert resp.json == {"text": "Hello, Ada."}
     for name in [m for m in sys.modules if m.startswith("hello_dist")]:
         del sys.modules[name]
+
+
+# -- what the loader refuses, each with a message naming the file ------------------------------
+
+PEERS = BROKEN.parent / "peers"
+REFUSED = {
+    "misspelled_hook": "hooks.py: unknown hook 'dashboard_setpu' (did you mean 'dashboard_setup'?)",
+    "missing_template": "package.toml: page 'main': its template templates/main.html does not exist",
+    "unknown_permission": "package.toml: page 'main': permission 'camera.veiw' is not declared by any active package",
+    "unknown_role": "package.toml: permission 'use': unknown role 'operater'",
+    "unmet_requires": "package.toml: requires package 'no_such_package', which is not installed",
+}
+
+
+@pytest.mark.parametrize("folder", sorted(REFUSED))
+def test_packages_check_rejects_a_broken_package_naming_the_file(tmp_path, folder):
+    result = cli("packages", "check", str(BROKEN / folder), data_dir=tmp_path / "data")
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert folder in result.stdout and "error" in result.stdout
+    assert REFUSED[folder] in result.stdout
+
+
+def test_the_loader_disables_them_and_keeps_the_rest(make_app):
+    app = make_app(packages=[HELLO, *(BROKEN / f for f in REFUSED)])
+    found = states(app)
+    assert found["hello"]["state"] == "active"
+    for folder, message in REFUSED.items():
+        assert found[folder]["state"] == "error" and message in found[folder]["error"], found[folder]
+
+
+def test_a_misspelled_hook_is_not_left_registered(make_app):
+    app = make_app(packages=[BROKEN / "misspelled_hook", HELLO])
+    registry = app.extensions[EXTENSION].registry
+    registry.pm.check_pending()  # nothing pending: the broken module was unregistered
+
+
+def test_a_package_disabled_for_its_requires_takes_its_dependents_along(make_app):
+    app = make_app(packages=[HELLO, PEERS / "uses_hello"], disabled_packages=["hello"])
+    found = states(app)
+    assert found["hello"]["state"] == "disabled"
+    assert found["uses_hello"]["state"] == "error"
+    assert "requires package 'hello', which is disabled" in found["uses_hello"]["error"]
+
+
+def test_peer_static_url_for_a_required_package_only(make_app, accounts_for):
+    app = make_app(packages=[HELLO, PEERS / "uses_hello"])
+    assert states(app)["uses_hello"]["state"] == "active"
+    client = app.test_client()
+    headers = {"Authorization": f"Bearer {accounts_for(app)['viewer']}"}
+    page = client.get("/uses_hello/main", headers=headers)
+    assert page.status_code == 200 and 'src="/static/pkg/hello/hello.js"' in page.get_data(as_text=True)
+    assert client.get("/static/pkg/hello/hello.js").status_code == 200
+    package = app.extensions[EXTENSION].registry.packages["uses_hello"]
+    with app.test_request_context():
+        with pytest.raises(PackageError, match="without listing it in requires"):
+            package.peer_static_url("camera", "camera.css")
+
+
+def settings_file(tmp_path, text: str):
+    from dashboard.config import SETTINGS_FILE
+
+    (tmp_path / "data").mkdir(exist_ok=True)
+    (tmp_path / "data" / SETTINGS_FILE).write_text(text)
+
+
+def test_settings_written_at_an_older_version_are_migrated(make_app, tmp_path):
+    settings_file(tmp_path, '[packages.settings_v2]\nword = "Moin"\n')  # written before versions
+    app = make_app(packages=[PEERS / "settings_v2"])
+    registry = app.extensions[EXTENSION].registry
+    assert states(app)["settings_v2"]["state"] == "active"
+    assert registry.settings("settings_v2").greeting == "Moin"
+
+
+def test_settings_from_a_newer_version_disable_the_package(make_app, tmp_path):
+    settings_file(tmp_path, '[packages.settings_v2]\ngreeting = "Moin"\nsettings_version = 3\n')
+    app = make_app(packages=[PEERS / "settings_v2"])
+    found = states(app)["settings_v2"]
+    assert found["state"] == "error" and "version 3; this package knows up to 2" in found["error"]
+
+
+def test_saved_settings_carry_their_version(make_app, accounts_for):
+    app = make_app(packages=[PEERS / "settings_v2"])
+    client = app.test_client()
+    headers = {"Authorization": f"Bearer {accounts_for(app)['admin']}"}
+    resp = client.put("/api/core/settings/settings_v2", json={"greeting": "Hej"}, headers=headers)
+    assert resp.status_code == 200, resp.json
+    assert resp.json["values"] == {"greeting": "Hej"}
+    stored = app.extensions[EXTENSION].config.settings_file.read_text()
+    assert 'greeting = "Hej"' in stored and "settings_version = 2" in stored
