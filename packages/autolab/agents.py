@@ -100,7 +100,7 @@ class Running:
     def exit_code(self) -> int | None:
         raise NotImplementedError
 
-    def stop(self, grace_s: float = 3.0) -> None:
+    def stop(self) -> None:
         raise NotImplementedError
 
     def log_text(self) -> str:
@@ -133,17 +133,17 @@ class RunningProcess(Running):
     def exit_code(self) -> int | None:
         return self.proc.poll()
 
-    def stop(self, grace_s: float = 3.0) -> None:
+    def stop(self) -> None:
+        """SIGKILL, at once: a process that exits slowly closes its two pipes one after the
+        other, and the robot's endpoint can then take the half-closed pair for the next
+        agent's session (seen with the reference wrapper on SIGTERM)."""
         if self.proc.poll() is not None:
             return
         try:
-            os.killpg(self.proc.pid, signal.SIGTERM)
-            self.proc.wait(timeout=grace_s)
-        except subprocess.TimeoutExpired:
             os.killpg(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(timeout=5)
         except ProcessLookupError:
             pass
+        self.proc.wait(timeout=5)
 
 
 class RunningContainer(Running):
@@ -192,12 +192,8 @@ class RunningContainer(Running):
             return int(self.container.attrs.get("State", {}).get("ExitCode", -1))
         return None
 
-    def stop(self, grace_s: float = 3.0) -> None:
-        try:
-            self.container.stop(timeout=int(max(1, grace_s)))
-        except Exception:
-            pass
-        try:
+    def stop(self) -> None:
+        try:  # killed at once, as a process agent is (see RunningProcess.stop)
             self.container.remove(force=True)
         except Exception:
             pass

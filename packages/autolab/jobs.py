@@ -51,8 +51,9 @@ class Jobs:
         job_id = self.store.insert_job(experiment, agent, repetitions, experiments[experiment].model_dump(mode="json"),
                                        agents[agent].model_dump(mode="json"), by, self.clock(), QUEUED)
         self.store.add_step(job_id, "queued", "ok", f"submitted by {by}", self.clock())
+        job = self.store.job(job_id)  # as submitted: the runner may take it at once
         self.wake.set()
-        return self.store.job(job_id)
+        return job
 
     # -- running (called by the runner) ---------------------------------------------------------
     def next_job(self) -> dict | None:

@@ -24,6 +24,9 @@ from .recorder import Recorder, aido_commands, read_envelopes
 log = logging.getLogger("dashboard.pkg.autolab")
 TICK_S = 0.05
 MOVED_M = 0.02
+# The robot's AIDO endpoint closes an ended session's pipes a moment after its agent is gone;
+# an agent that attaches before then reads that session's leftovers and rejects them.
+AIDO_SETTLE_S = 1.0
 
 
 class JobEnds(Exception):
@@ -50,6 +53,7 @@ class Runner:
         self.jobs, self.lab, self._settings, self.lab_config = jobs, lab, settings, lab_config
         self.data_dir = data_dir
         self.confirmations: dict[int, threading.Event] = {}
+        self.agent_stopped_at: dict[str, float] = {}  # robot -> when its last agent ended (monotonic)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -217,18 +221,24 @@ class Runner:
         started: dict[str, agent_runner.Running] = {}
         outcome = EpisodeOutcome("aborted", None, "aborted")
         lights_at_start = {link.name: self.lab.lights(link) for link in assignment.values()}
+        last_stop = max((self.agent_stopped_at.get(assignment[s.id].name, 0.0) for s in active), default=0.0)
+        time.sleep(max(0.0, last_stop + AIDO_SETTLE_S - time.monotonic()))
         t0 = time.time()
         recorder = Recorder(self.lab, list(names.values()), t0)
         try:
             with recorder:
+                def launch(name: str) -> agent_runner.Running:
+                    link = assignment_by_name(assignment, name)
+                    return agent_runner.start(spec, self.lab_config.fifos_for(link), name, folder / f"agent-{name}",
+                                              self.settings, f"job-{job_id}")
+
                 for slot in active:  # the synchronised start: every agent in one go, passive robots parked
-                    link = assignment[slot.id]
-                    fifos = self.lab_config.fifos_for(link)
-                    started[link.name] = agent_runner.start(spec, fifos, link.name, folder / f"agent-{link.name}",
-                                                            self.settings, f"job-{job_id}")
+                    name = assignment[slot.id].name
+                    started[name] = launch(name)
                 self.jobs.step(job_id, "start", "ok", f"agent {spec.name} started on "
                                f"{', '.join(started)}", episode=index)
-                outcome = self.watch(job_id, index, experiment, assignment, started, recorder, t0, lights_at_start)
+                outcome = self.watch(job_id, index, experiment, assignment, started, recorder, t0, lights_at_start,
+                                     launch)
                 ended_at = time.time() - t0
         except (JobEnds, HostError, AgentUnusable) as exc:
             state = exc.state if isinstance(exc, JobEnds) else HOST_ERROR if isinstance(exc, HostError) else ERROR
@@ -236,8 +246,9 @@ class Runner:
             self.jobs.step(job_id, "run", "failed", str(exc), episode=index)
             raise
         finally:
-            for running in started.values():
+            for name, running in started.items():
                 running.stop()
+                self.agent_stopped_at[name] = time.monotonic()
             for link in assignment.values():
                 self.lab.stop(link)
             self._keep(folder, started, assignment, t0, recorder, experiment)
@@ -276,12 +287,22 @@ class Runner:
         self.jobs.step(job_id, "init", "ok", "placement confirmed by the operator", episode=index)
 
     def watch(self, job_id: int, index: int, experiment: Experiment, assignment: dict, started: dict,
-              recorder: Recorder, t0: float, lights_at_start: dict) -> EpisodeOutcome:
+              recorder: Recorder, t0: float, lights_at_start: dict, restart) -> EpisodeOutcome:
+        spoken: set[str] = set()
+        outcome = self._watch(job_id, index, experiment, assignment, started, recorder, t0, lights_at_start, spoken,
+                              restart)
+        silent = sorted(set(started) - spoken)
+        if silent and outcome.state == "completed":  # an agent that never answered did not take part
+            raise JobEnds(TIMEOUT, f"the agent on {', '.join(silent)} sent no commands in {time.time() - t0:.0f} s")
+        return outcome
+
+    def _watch(self, job_id: int, index: int, experiment: Experiment, assignment: dict, started: dict,
+               recorder: Recorder, t0: float, lights_at_start: dict, spoken: set[str], restart) -> EpisodeOutcome:
         s = self.settings
+        restarted: set[str] = set()
         lab_map = self.lab.map()
         active = [assignment[slot.id] for slot in experiment.robots if slot.role is Role.active]
         links = list(assignment.values())
-        spoken: set[str] = set()
         history: dict[str, list] = {link.name: [] for link in active}
         term = experiment.termination
         while True:
@@ -290,8 +311,18 @@ class Runner:
             t = now - t0
             if self.jobs.abort_requested(job_id):
                 return EpisodeOutcome("aborted", "aborted", "aborted by the operator")
-            for name, running in started.items():
+            for name, running in list(started.items()):
                 code = running.exit_code()
+                if code is not None and name not in spoken and name not in restarted:
+                    # it never reached its first command: the robot's endpoint may have handed it
+                    # an ended session's leftovers (see AIDO_SETTLE_S); one fresh start
+                    restarted.add(name)
+                    self.agent_stopped_at[name] = time.monotonic()
+                    self.jobs.step(job_id, "start", "retried", f"the agent on {name} exited with code {code} "
+                                   "before its first command; started again", episode=index)
+                    time.sleep(AIDO_SETTLE_S)
+                    started[name] = restart(name)
+                    continue
                 if code is not None:
                     tail = running.log_text()[-1500:]
                     raise JobEnds(FAILED, f"the agent on {name} exited with code {code} after {t:.1f} s"
@@ -300,7 +331,7 @@ class Runner:
                                                             name, t0):
                     spoken.add(name)
                 if name not in spoken and t > s.first_commands_timeout_s:
-                    raise JobEnds(TIMEOUT, f"the agent on {name} sent no commands within {s.first_commands_timeout_s:g} s")
+                    raise JobEnds(TIMEOUT, f"the agent on {name} sent no commands in {s.first_commands_timeout_s:g} s")
             for link in links:
                 if not link.online:
                     raise HostError(f"robot {link.name} went offline during the episode")
