@@ -8,10 +8,13 @@ FROM ${BASE}
 ARG ROS_FROM=apt
 
 ENV DEBIAN_FRONTEND=noninteractive PIP_DISABLE_PIP_VERSION_CHECK=1 PYTHONDONTWRITEBYTECODE=1
+# build-essential and python3-dev compile duckietown_msgs' typesupport (below), then go again
 RUN apt-get update \
  && apt-get install -y --no-install-recommends python3 python3-venv python3-pip ca-certificates \
+        build-essential python3-dev \
  && if [ "$ROS_FROM" = apt ]; then apt-get install -y --no-install-recommends \
-        python3-rclpy ros-jazzy-sensor-msgs ros-jazzy-geometry-msgs ros-jazzy-rmw-fastrtps-cpp; fi \
+        python3-rclpy ros-jazzy-std-msgs ros-jazzy-sensor-msgs ros-jazzy-geometry-msgs \
+        ros-jazzy-rmw-fastrtps-cpp ros-jazzy-rosidl-default-generators; fi \
  && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /opt/robot-dashboard
@@ -28,6 +31,12 @@ RUN test -f static/vendor/socket.io.min.js || { echo "run 'make vendor' before d
 RUN python3 -m venv --system-site-packages /opt/venv \
  && /opt/venv/bin/pip install --no-cache-dir . \
  && if [ "$ROS_FROM" = pip ]; then /opt/venv/bin/pip install --no-cache-dir ".[ros]"; fi
+# duckietown_msgs (no package exists): typesupport built from robot_agent/ros_types, installed
+# beside std_msgs (/opt/ros/jazzy or the venv), and checked importable
+RUN bash -c 'if [ -f /opt/ros/jazzy/setup.bash ]; then source /opt/ros/jazzy/setup.bash; fi \
+ && /opt/venv/bin/python -m robot_agent.ros_types.build \
+ && /opt/venv/bin/python -c "from duckietown_msgs.msg import Twist2DStamped, WheelsCmdStamped, BoolStamped"' \
+ && apt-get purge -y --auto-remove build-essential python3-dev
 
 RUN useradd --create-home --uid 1000 robot && mkdir -p /data && chown robot /data
 USER robot

@@ -43,5 +43,11 @@ docker logs rd-image-check 2>&1 | tail -5
 [ -n "$ok" ] || { echo "the container did not answer /healthz"; exit 1; }
 echo "healthz: $(cat "$work/health.json")"
 echo "user: $(docker exec rd-image-check id -un)"
+# the Duckietown types, built into the image: importable and serialisable (no DDS participant)
+docker exec rd-image-check /opt/venv/bin/python -c "
+from rclpy.serialization import serialize_message
+from duckietown_msgs.msg import BoolStamped, LEDPattern, Twist2DStamped, WheelEncoderStamped, WheelsCmdStamped
+print('duckietown_msgs:', len(serialize_message(Twist2DStamped(v=0.1, omega=0.2))), 'bytes per Twist2DStamped')
+" || { echo "duckietown_msgs is not importable in the image"; exit 1; }
 echo "base image: $((t1 - t0)) s, build: $((t2 - t1)) s, start to healthy: $((t3 - t2)) s"
 echo "image size: $(docker image inspect robot-dashboard:check --format '{{.Size}}') bytes"
