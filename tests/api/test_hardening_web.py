@@ -153,3 +153,49 @@ def test_embed_urls_use_the_configured_public_url(make_app, accounts_for):
         json={"package": "hello", "page": "greeting", "role": "viewer"})
     assert resp.status_code == 201
     assert resp.json["url"].startswith("https://dash.example.org/robots/embed/hello/greeting?grant=rde_"), resp.json
+
+
+def test_a_newline_in_a_path_cannot_forge_a_log_line(live_server):
+    server = live_server()
+    forged = "2026-01-01 00:00:00,000 ERROR dashboard: FORGED-LINE"
+    resp = requests.get(f"{server.url}/api/core/settings/x%0a{forged.replace(' ', '%20')}",
+                        headers={"Accept": "application/json"}, timeout=10)
+    assert resp.status_code == 401
+    time.sleep(0.3)  # the server's output is read by a thread
+    lines = list(server.lines)
+    assert not any(line.startswith("2026-01-01") for line in lines)
+    assert any("x\\n2026-01-01 00:00:00,000 ERROR dashboard: FORGED-LINE" in line for line in lines), lines[-5:]
+
+
+def test_socketio_http_responses_carry_the_security_headers(app):
+    resp = app.test_client().get("/socket.io/?EIO=4&transport=polling")
+    assert resp.status_code == 200 and resp.get_data(as_text=True).startswith("0{")  # an Engine.IO open packet
+    assert resp.headers["X-Content-Type-Options"] == "nosniff"
+    assert "frame-ancestors 'none'" in resp.headers["Content-Security-Policy"]
+    assert resp.headers["X-Frame-Options"] == "DENY" and resp.headers["Cache-Control"] == "no-store"
+    assert resp.headers["Referrer-Policy"] == "same-origin"
+
+
+def test_trace_is_refused_with_the_allowed_methods(app):
+    resp = app.test_client().open("/healthz", method="TRACE")
+    assert resp.status_code == 405
+    assert "GET" in {m.strip() for m in resp.headers["Allow"].split(",")} and "TRACE" not in resp.headers["Allow"]
+
+
+def test_openapi_keeps_each_model_and_documents_the_error_statuses(app, accounts):
+    doc = app.test_client().get("/api/openapi.json").json
+    schemas = doc["components"]["schemas"]
+    healthz = doc["paths"]["/healthz"]["get"]["responses"]["200"]["content"]["application/json"]["schema"]
+    assert healthz == {"$ref": "#/components/schemas/Health"}
+    assert {"status", "version", "database", "packages_active", "packages_failed"} <= set(schemas["Health"]["properties"])
+    assert "DiagnosticsHealth" in schemas  # the diagnostics package's own model, under its own name
+    add_user = doc["paths"]["/api/core/users"]["post"]["responses"]
+    assert {"201", "400", "401", "403", "415", "422", "429", "default"} <= set(add_user)
+    remove_user = doc["paths"]["/api/core/users/{name}"]["delete"]["responses"]
+    assert {"204", "404", "default"} <= set(remove_user)
+    # the statuses a client meets are in the document, with the error body
+    admin = {"Authorization": f"Bearer {accounts['admin']}"}
+    client = app.test_client()
+    assert client.post("/api/core/users", data="x", headers={**admin, "Content-Type": "text/plain"}).status_code == 415
+    assert client.delete("/api/core/users/nobody", headers=admin).status_code == 404
+    assert add_user["415"]["content"]["application/json"]["schema"] == {"$ref": "#/components/schemas/ErrorResponse"}
