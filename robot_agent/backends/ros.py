@@ -30,7 +30,7 @@ from .base import CAMERA_STREAM, TELEMETRY_STREAM, Backend
 from .ros_drive import DriveGate, fill
 from .ros_messages import message_class, stamp_seconds, to_map
 from .ros_odometry import WheelOdometry
-from .ros_profiles import DUCKIETOWN, Profile, Topic
+from .ros_profiles import DUCKIETOWN, Profile
 
 log = logging.getLogger("robot_agent.ros")
 REACH_CACHE_S = 0.25  # how long a drive-reach verdict is reused (graph queries cost ~0.1 ms)
@@ -84,7 +84,6 @@ class RosBackend(Backend):
             "cameras": cameras, "sensors": sensors,
             "streams": {CAMERA_STREAM: "jpeg", TELEMETRY_STREAM: "map"},
             "topics": sorted(self.full(r) for r in roles),
-            "limits": {"max_wheel_speed": self.profile.kinematics.limit},
         }
 
     async def start(self, hub: StreamHub) -> None:
@@ -232,9 +231,10 @@ class RosBackend(Backend):
         if not same:
             types = ", ".join(sorted({s.topic_type for s in subscribers}))
             return f"{topic} is subscribed as {types}, not {wanted}: commands would reach no one"
-        if our_hash and not any(str(s.topic_type_hash) == our_hash for s in same):
+        hashed = [s for s in same if str(s.topic_type_hash).startswith("RIHS01_")]  # pre-Iron: none
+        if our_hash and hashed and not any(str(s.topic_type_hash) == our_hash for s in hashed):
             return (f"the subscriber of {topic} has another definition of {wanted} "
-                    f"(type hash {same[0].topic_type_hash}, ours {our_hash})")
+                    f"(type hash {hashed[0].topic_type_hash}, ours {our_hash})")
         if not any(qos_check_compatible(our_qos, s.qos_profile)[0] != QoSCompatibility.ERROR
                    for s in same):
             return f"the subscriber of {topic} has QoS incompatible with reliable, volatile commands"
