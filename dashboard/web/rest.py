@@ -62,7 +62,10 @@ def validation_details(exc: ValidationError) -> list[dict]:
 def _parse_body(adapter: TypeAdapter) -> Any:
     if not request.is_json:
         raise ApiError(415, "unsupported_media_type", "send the body as application/json")
-    data = request.get_json(silent=True)
+    try:
+        data = request.get_json(silent=True)
+    except RecursionError:  # nested deeper than the JSON decoder goes ([[[[...]]]])
+        data = None
     if data is None:
         raise ApiError(400, "malformed_json", "the request body is not valid JSON")
     try:

@@ -51,6 +51,24 @@ def same_origin_only() -> None:
         raise Forbidden(f"request from origin {origin} refused")
 
 
+def authenticated_by_header() -> bool:
+    """Whether the credential that authenticated this request came in its Authorization header.
+    Browsers do not send that header on their own, so such a request cannot be forged cross-site
+    and needs no CSRF token. Decided by the credential, not the header: a session cookie that
+    authenticated needs the token whatever else is sent (Flask-Login prefers the session), and so
+    does an embed grant from its cookie. A request nothing authenticated is refused by the
+    permission check if it has a header (401), and CSRF-checked if not (the login form)."""
+    from flask_login import current_user
+
+    header = request.headers.get("Authorization", "")
+    if not header.startswith("Bearer "):
+        return False
+    kind = getattr(current_user, "kind", None)
+    if kind == "anonymous":
+        return True
+    return kind in ("token", "embed") and current_user.credential == header[7:].strip()
+
+
 def allow_framing_from(origins: list[str]) -> None:
     """Called by embed views: this response may be framed by the configured origins."""
     g.frame_ancestors = " ".join(["'self'", *origins])
@@ -135,9 +153,7 @@ def register(app) -> None:
 
     @app.before_request
     def _csrf_for_cookie_sessions():
-        # Bearer credentials are not sent by browsers on their own, so they cannot be forged
-        # cross-site; everything authenticated by the cookie must carry the CSRF token.
-        if request.method in UNSAFE and not request.headers.get("Authorization", "").startswith("Bearer "):
+        if request.method in UNSAFE and not authenticated_by_header():
             blueprint = app.blueprints.get(request.blueprint or "")
             if getattr(blueprint, "same_origin_writes", False):
                 same_origin_only()  # package mounts serve third-party clients (an editor, noVNC)
