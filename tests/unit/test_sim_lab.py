@@ -3,6 +3,7 @@ placement, localization, lights, robots in each other's cameras, streams only wh
 
 import asyncio
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -222,7 +223,14 @@ def test_streams_are_produced_only_while_wanted():
         finally:
             await backend.stop()
 
-    asyncio.run(scenario())
+    run_in_own_loop(scenario())
+
+
+def run_in_own_loop(coro):
+    """asyncio.run on a thread of its own (a browser test earlier in the session may have left
+    an event loop running on this one)."""
+    with ThreadPoolExecutor(1) as pool:
+        pool.submit(asyncio.run, coro).result(timeout=30)
 
 
 def test_lab_names_and_addresses():
