@@ -2,7 +2,7 @@
 
 Samples random poses on both bundled maps (robot_agent/maps/loop.yaml and intersections.yaml),
 computes every valid lane pose (lateral, relative heading, distance along the lane) with both
-implementations, pairs them by lane (same start and end control poses) and reports the largest
+implementations (also at every sample of the drives below), pairs them by lane (same start and end control poses) and reports the largest
 differences; then scores a few random drives with both and compares the episode metrics.
 
 duckietown-world needs Python 3.8, so it runs in .venv-dtworld (scripts/setup-dtworld-env.sh)
@@ -80,10 +80,13 @@ def uniform_poses(m, rng: random.Random, n: int):
 
 
 def random_drive(m, rng: random.Random, seconds: float = 20.0, rate: float = 10.0, speed: float = 0.25):
-    """A weaving drive along the lanes (random turns at intersections), as a pose log."""
+    """A weaving drive along the lanes (random turns at intersections), as a pose log.
+
+    Some weave wider than the lane (0.11 m half width) and every 7 s it backs up for 1 s, so
+    time out of the lane and negative lane distance are compared too."""
     seg = rng.choice(m.lanes.segments)
     along = rng.uniform(0, seg.length)
-    amp, period, phase = rng.uniform(0.01, 0.06), rng.uniform(2, 6), rng.uniform(0, 2 * math.pi)
+    amp, period, phase = rng.uniform(0.01, 0.16), rng.uniform(2, 6), rng.uniform(0, 2 * math.pi)
     log = []
     for k in range(int(seconds * rate)):
         t = k / rate
@@ -95,7 +98,8 @@ def random_drive(m, rng: random.Random, seconds: float = 20.0, rate: float = 10.
         heading = 0.3 * math.cos(2 * math.pi * t / period + phase) + rng.gauss(0, 0.05)
         p = compose(centre, Pose(0.0, lateral, heading))
         log.append([t, p.x, p.y, wrap_angle(p.theta)])
-        along += speed / rate * (1 + rng.uniform(-0.2, 0.2))
+        step = speed / rate * (1 + rng.uniform(-0.2, 0.2))
+        along = max(0.0, along - step) if t % 7 >= 6 else along + step
     return log
 
 
@@ -168,13 +172,16 @@ def main(argv=None) -> int:
         m = load_map(path)
         poses = lane_guided_poses(m, rng, args.poses) + uniform_poses(m, rng, args.uniform)
         drives = [random_drive(m, rng, args.drive_seconds) for _ in range(args.drives)]
-        answer = oracle(path, poses, drives)
-        pose_stats = compare_poses(m, poses, answer["poses"])
+        samples = [list(row[1:]) for log in drives for row in log]  # the drives' poses too
+        answer = oracle(path, poses + samples, drives)
+        pose_stats = compare_poses(m, poses + samples, answer["poses"])
+        pose_stats.update(random_poses=len(poses), drive_samples=len(samples))
         metric_rows = compare_metrics(m, answer["tile_size"], drives, answer["metrics"])
         report[path.name] = {"lane_poses": pose_stats, "metrics": metric_rows}
         ok &= not pose_stats["valid_sets_differ"] and not any(pose_stats["disagreements"].values())
         ok &= all(r["agree"] for r in metric_rows)
-        print(f"== {path.name}: {pose_stats['poses']} poses, valid in both {pose_stats['valid_in_both']}, "
+        print(f"== {path.name}: {pose_stats['random_poses']} random poses + {pose_stats['drive_samples']} drive "
+              f"samples, valid in both {pose_stats['valid_in_both']}, "
               f"valid lane sets differ {pose_stats['valid_sets_differ']}, lane pairs {pose_stats['pairs']}")
         for key in FLOORS:
             unit = "rad" if key == "relative_heading" else "m"
@@ -186,6 +193,8 @@ def main(argv=None) -> int:
         for r in metric_rows:
             print(f"   {r['metric']:22s} ours {r['ours']:10.5f}  duckietown-world {r['duckietown_world']:10.5f}"
                   f"  {'ok' if r['agree'] else 'DIFFERS'}")
+        worst = max(abs(r["ours"] - r["duckietown_world"]) for r in metric_rows)
+        print(f"   largest metric difference {worst:.3g}")
     print("agreement within 1 %:", "yes" if ok else "NO")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

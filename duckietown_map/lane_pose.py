@@ -16,6 +16,7 @@ from .gd1 import DuckietownMap
 from .lanes import LaneSegment
 from .se2 import Pose
 
+_EDGE = 1e-9  # relative tolerance for "on the edge of a tile"
 
 @dataclass(frozen=True)
 class LanePose:
@@ -59,9 +60,10 @@ def _in_frame(frame: Pose, x: float, y: float) -> tuple[float, float]:
 
 def project(segment: LaneSegment, x: float, y: float, yaw: float) -> LanePose:
     """The lane pose of world pose (x, y, yaw) relative to one lane."""
+    eps = _EDGE * segment.width  # rounding at a tile edge must not open a gap between two lanes
     ahead_of_start, _ = _in_frame(segment.start, x, y)
     past_end, _ = _in_frame(segment.end, x, y)
-    if ahead_of_start < 0 or past_end > 0:
+    if ahead_of_start < -eps or past_end > eps:
         # Before the lane or after it: along its extension straight out of the end pose.
         frame, offset = (segment.start, 0.0) if ahead_of_start < 0 else (segment.end, segment.length)
         along, lateral = _in_frame(frame, x, y)
@@ -79,6 +81,8 @@ def project(segment: LaneSegment, x: float, y: float, yaw: float) -> LanePose:
             best = key, offset + a * arc.length + (along if outside else 0.0), lateral, frame
         offset += arc.length
     _, along, lateral, frame = best
+    if -eps < along < 0:
+        along = 0.0
     return LanePose(segment, along, lateral, se2.wrap_angle(yaw - frame.theta), frame)
 
 
@@ -88,7 +92,7 @@ def lane_poses(m: DuckietownMap, x: float, y: float, yaw: float) -> list[LanePos
     A point on the edge between two tiles is on both (as in duckietown-world), so the end of
     one lane and the start of the next are both found whichever way the division rounds.
     """
-    eps = 1e-9
+    eps = _EDGE
     cols = {math.floor(x / m.tile_size - eps), math.floor(x / m.tile_size + eps)}
     rows = {math.floor(y / m.tile_size - eps), math.floor(y / m.tile_size + eps)}
     return [project(s, x, y, yaw) for i in sorted(cols) for j in sorted(rows) for s in m.lanes.lanes_on(i, j)]

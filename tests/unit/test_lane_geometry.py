@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from duckietown_map import LANE_CENTER_OFFSET, MapError, lane_pose, lane_poses, load_map, parse_map, project
-from duckietown_map.se2 import Pose
+from duckietown_map.se2 import Pose, compose
 
 ROOT = Path(__file__).resolve().parents[2]
 MAPS = ROOT / "robot_agent" / "maps"
@@ -162,6 +162,19 @@ def test_projection_inverts_placing_a_pose_beside_the_centre_line(loop, way, fra
         assert lp.relative_heading == pytest.approx(0.1, abs=1e-9)
 
 
+@pytest.mark.parametrize("name", ["loop", "intersections"])
+def test_the_start_of_every_lane_is_in_that_lane(name):
+    # A lane starts on a tile edge where the previous one ends: rounding (a heading of -2e-16
+    # instead of 0) must not leave a gap between them, at the centre line or beside it.
+    m = load_map(MAPS / f"{name}.yaml")
+    for seg in m.lanes.segments:
+        for lateral in (-0.05, 0.0, 0.05):
+            p = compose(seg.start, Pose(0.0, lateral, 0.0))
+            mine = [lp for lp in lane_poses(m, p.x, p.y, seg.start.theta) if lp.segment.id == seg.id]
+            assert len(mine) == 1 and mine[0].valid, (seg.id, lateral)
+            assert mine[0].along_lane == pytest.approx(0.0, abs=1e-12) and mine[0].lateral == pytest.approx(lateral, abs=1e-12)
+
+
 def test_before_and_after_a_lane_are_not_inside(loop):
     east = next(s for s in loop.lanes.lanes_on(2, 1) if s.start.theta == 0)
     before = project(east, 2 * TS - 0.1, EAST_LANE_Y, 0.0)
@@ -266,6 +279,6 @@ def test_lane_poses_and_metrics_agree_with_duckietown_world(tmp_path):
     data = json.loads(report.read_text())
     for name in ("loop.yaml", "intersections.yaml"):
         stats = data[name]["lane_poses"]
-        assert stats["poses"] == 90 and stats["valid_in_both"] >= 40 and stats["valid_sets_differ"] == 0
+        assert stats["random_poses"] == 90 and stats["valid_in_both"] >= 40 and stats["valid_sets_differ"] == 0
         assert not any(stats["disagreements"].values())
         assert all(row["agree"] for row in data[name]["metrics"])
