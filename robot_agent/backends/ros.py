@@ -181,11 +181,12 @@ class RosBackend(Backend):
 
     # -- out ----------------------------------------------------------------------------------
     def apply_velocity(self, v: float, omega: float) -> None:
+        # the control thread and the link's loop both apply: publish under the lock, so that
+        # the wire's order is the gate's order (a stale value never lands after a stop)
         with self._lock:
             self._commanded = (v, omega)
-            send = self._gate.should_send(v, omega, time.monotonic())
-        if send:
-            self._publish_drive(v, omega)
+            if self._gate.should_send(v, omega, time.monotonic()):
+                self._publish_drive(v, omega)
 
     def _publish_drive(self, v: float, omega: float) -> None:
         pub = self._pubs.get("drive")
