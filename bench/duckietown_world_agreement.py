@@ -2,8 +2,9 @@
 
 Samples random poses on both bundled maps (robot_agent/maps/loop.yaml and intersections.yaml),
 computes every valid lane pose (lateral, relative heading, distance along the lane) with both
-implementations (also at every sample of the drives below), pairs them by lane (same start and end control poses) and reports the largest
-differences; then scores a few random drives with both and compares the episode metrics.
+implementations (also at every sample of the drives below), pairs them by lane (same start and
+end control poses) and reports the largest differences; then scores a few random drives with
+both and compares the episode metrics.
 
 duckietown-world needs Python 3.8, so it runs in .venv-dtworld (scripts/setup-dtworld-env.sh)
 as a child process (bench/duckietown_world_oracle.py) fed JSON on stdin.
@@ -122,7 +123,8 @@ def compare_poses(m, poses, answers):
             stats["valid_in_both"] += 1
         matched = 0
         for t in theirs:
-            mine = next((o for o in ours if same_pose(o.segment.start, t["start"]) and same_pose(o.segment.end, t["end"])), None)
+            mine = next((o for o in ours if same_pose(o.segment.start, t["start"])
+                         and same_pose(o.segment.end, t["end"])), None)
             if mine is None:
                 continue
             matched += 1
@@ -186,7 +188,8 @@ def main(argv=None) -> int:
         for key in FLOORS:
             unit = "rad" if key == "relative_heading" else "m"
             print(f"   {key:17s} max |diff| {pose_stats['max_abs'][key]:.3g} {unit}, "
-                  f"max rel {100 * pose_stats['max_rel'][key]:.3g} %, outside 1 %: {pose_stats['disagreements'][key]}")
+                  f"max rel {100 * pose_stats['max_rel'][key]:.3g} %, "
+                  f"outside 1 %: {pose_stats['disagreements'][key]}")
         for ex in pose_stats["examples"]:
             print("   example:", ex)
         print(f"   metrics on {len(drives)} drives of {args.drive_seconds:g} s at 10 Hz:")

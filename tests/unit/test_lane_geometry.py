@@ -172,7 +172,8 @@ def test_the_start_of_every_lane_is_in_that_lane(name):
             p = compose(seg.start, Pose(0.0, lateral, 0.0))
             mine = [lp for lp in lane_poses(m, p.x, p.y, seg.start.theta) if lp.segment.id == seg.id]
             assert len(mine) == 1 and mine[0].valid, (seg.id, lateral)
-            assert mine[0].along_lane == pytest.approx(0.0, abs=1e-12) and mine[0].lateral == pytest.approx(lateral, abs=1e-12)
+            assert mine[0].along_lane == pytest.approx(0.0, abs=1e-12)
+            assert mine[0].lateral == pytest.approx(lateral, abs=1e-12)
 
 
 def test_before_and_after_a_lane_are_not_inside(loop):
@@ -189,7 +190,8 @@ def test_before_and_after_a_lane_are_not_inside(loop):
     ({"tiles": [["spaceship/E"]]}, "unknown kind"), ({"tiles": [["straight/Q"]]}, "orientation"),
     ({"tiles": [["floor/E"]]}, "unknown kind"), ({"tiles": [[3]]}, "must be a string"),
     ({"tiles": [["floor"]], "tile_size": -1}, "tile_size"),
-    ({"tiles": [["floor", "straight/E"]], "starts": [{"tile": [0, 0], "heading_deg": 0}]}, r"starts\[0\].*not a drivable"),
+    ({"tiles": [["floor", "straight/E"]], "starts": [{"tile": [0, 0], "heading_deg": 0}]},
+     r"starts\[0\].*not a drivable"),
     ({"tiles": [["straight/E"]], "start": {"tile": [0, 0], "heading_deg": "east"}}, "start must be"),
 ])
 def test_bad_maps_are_clear_errors(data, problem):
@@ -272,8 +274,9 @@ DTWORLD_PYTHON = ROOT / ".venv-dtworld" / "bin" / "python"
 def test_lane_poses_and_metrics_agree_with_duckietown_world(tmp_path):
     # 70 lane-guided + 20 uniform random poses and one 8 s random drive per map: 180 poses in all.
     report = tmp_path / "agreement.json"
-    out = subprocess.run([sys.executable, str(ROOT / "bench" / "duckietown_world_agreement.py"), "--poses", "70",
-                          "--uniform", "20", "--drives", "1", "--drive-seconds", "8", "--seed", "7", "--json", str(report)],
+    args = ["--poses", "70", "--uniform", "20", "--drives", "1", "--drive-seconds", "8", "--seed", "7",
+            "--json", str(report)]
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "duckietown_world_agreement.py"), *args],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
     data = json.loads(report.read_text())
