@@ -197,8 +197,12 @@ class RobotLink:
         return reply.result
 
     def drive(self, v: float, omega: float) -> int:
+        """Send a velocity command; its sequence number (for ``wait_ack``). It carries when it
+        was sent, on the agent's clock once a ping has measured the offset: the agent ignores a
+        moving command that arrives older than its deadman."""
         seq = next(self._ids)
-        self._send(Drive(seq=seq, v=float(v), omega=float(omega)))
+        sent = time.time() + self._offset if self.offsets else None
+        self._send(Drive(seq=seq, v=float(v), omega=float(omega), sent=sent))
         return seq
 
     def estop(self, reason: str = "") -> None:

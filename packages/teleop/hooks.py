@@ -5,19 +5,21 @@ from __future__ import annotations
 
 import functools
 import math
-import threading
 import time
 
 from flask import request
 from pydantic import BaseModel, Field
 
-from dashboard.api import (ApiBlueprint, PackageNamespace, audit, hookimpl, not_found, require,
-                           socket_principal)
+from dashboard.api import (ApiBlueprint, Conflict, Invalid, LinkError, NotFound, PackageNamespace, RateLimited,
+                           Unavailable, audit, check, hookimpl, require, socket_principal)
 
-from .lease import LeaseError, Leases
+from .connections import Connection, Connections
+from .lease import Leases
 
 CAMERA_STREAM = "camera/front"
 MAX_ABS = 100.0  # anything larger is not a velocity, it is a bug or an attack
+COMMAND_FACTOR = 1.5  # drive commands per second sent to the robot, x command_rate_hz
+INPUT_FACTOR = 4  # events per second a connection may send, x command_rate_hz; beyond it floods
 
 
 class Settings(BaseModel):
@@ -64,36 +66,17 @@ def _number(value) -> float | None:
     return value if math.isfinite(value) and abs(value) <= MAX_ABS else None
 
 
-def _error(code: str, message: str, status: int = 422) -> dict:
-    return {"ok": False, "error": {"code": code, "message": message, "status": status}}
-
-
-class RateLimit:
-    """Per connection: at most ``rate`` commands per second on average (burst of one second)."""
-
-    def __init__(self):
-        self._buckets: dict[str, tuple[float, float]] = {}
-        self._lock = threading.Lock()
-
-    def allow(self, key: str, rate: float) -> bool:
-        now = time.monotonic()
-        with self._lock:
-            tokens, at = self._buckets.get(key, (rate, now))
-            tokens = min(rate, tokens + (now - at) * rate)
-            ok = tokens >= 1
-            self._buckets[key] = (tokens - 1 if ok else tokens, now)
-            return ok
-
-    def forget(self, key: str) -> None:
-        with self._lock:
-            self._buckets.pop(key, None)
+def _seq(value) -> int | None:
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
 
 
 class Teleop:
-    def __init__(self, package):
+    def __init__(self, package, clock=time.monotonic):
         self.pkg = package
-        self.leases = Leases(timeout_s=lambda: self.settings.lease_timeout_s)
-        self.rate = RateLimit()
+        self.leases = Leases(exists=lambda robot: self.link(robot) is not None,
+                             timeout_s=lambda: self.settings.lease_timeout_s, clock=clock)
+        self.connections = Connections(command_rate=lambda: self.settings.command_rate_hz * COMMAND_FACTOR,
+                                       input_rate=lambda: self.settings.command_rate_hz * INPUT_FACTOR, clock=clock)
 
     @property
     def settings(self) -> Settings:
@@ -102,11 +85,11 @@ class Teleop:
     def link(self, robot: str):
         return self.pkg.robots.get(robot) if self.pkg.robots else None
 
-    def state(self, robot: str) -> dict:
+    def state(self, robot: str, connection: str | None = None) -> dict:
         link = self.link(robot)
-        lease = self.leases.get(robot).public()
         if link is None:
-            raise KeyError(robot)
+            raise NotFound(f"no robot {robot!r}")
+        lease = self.leases.view(robot, connection)
         telemetry = link.wanted("telemetry")  # pose and measured velocity flow while someone looks
         payload = telemetry.payload if telemetry is not None and isinstance(telemetry.payload, dict) else {}
         safety = None
@@ -141,67 +124,100 @@ class Teleop:
             return f"the robot link is slow ({rtt:.0f} ms round trip)"
         return None
 
+    def stop(self, robot: str, conn: Connection | None = None, seq: int | None = None, close: bool = False) -> None:
+        """Stop ``robot`` now; no older command of ``conn`` follows the stop (see connections)."""
+        link = self.link(robot)
+
+        def send():
+            if link is not None and link.online:
+                try:
+                    link.drive(0.0, 0.0)
+                except LinkError:
+                    pass  # the agent's deadman stops the robot anyway
+
+        self.connections.stop(robot, send, conn, seq, close)
+
 
 def for_robot(handler):
-    """Resolve ``data["robot"]`` to a linked robot's name, or answer not_found."""
+    """Count the event against its connection's input bound (a connection beyond it is cut off
+    at once, before its backlog is handled: see connections), then resolve ``data["robot"]``
+    to a linked robot's name, or answer not_found."""
 
     @functools.wraps(handler)
     def wrapper(self, data=None):
+        conn = self.teleop.connections.get(request.sid)
+        if conn is not None and not conn.inputs.take():
+            self.cut_off(request.sid)
+            raise RateLimited("this connection sent too many events; it was disconnected", code="flooding")
         robot = data.get("robot") if isinstance(data, dict) else None
-        if not isinstance(robot, str) or self.t.link(robot) is None:
-            return _error("not_found", f"no robot {robot!r}", 404)
+        if not isinstance(robot, str) or self.teleop.link(robot) is None:
+            raise NotFound(f"no robot {robot!r}")
         return handler(self, robot, data)
 
     return wrapper
 
 
 class TeleopNamespace(PackageNamespace):
+    """The Socket.IO adapter over the lease and the drive path."""
+
     def __init__(self, teleop: Teleop):
         super().__init__("/teleop")
-        self.t = teleop
+        self.teleop = teleop
+        self.watchers: dict[str, set[str]] = {}  # robot -> connections that joined it
+
+    def connected(self, principal) -> None:
+        self.teleop.connections.open(request.sid)
 
     # helpers
     def _broadcast(self, robot: str) -> None:
+        """The new state to every connection watching ``robot``, each told whether it drives."""
         try:
-            self.emit("state", self.t.state(robot), room=f"robot:{robot}")
-        except KeyError:
-            pass
+            state = self.teleop.state(robot)
+        except NotFound:
+            return
+        for sid in list(self.watchers.get(robot, ())):
+            lease = self.teleop.leases.view(robot, sid)
+            self.emit("state", {**state, "lease": lease}, room=sid)
 
-    def _stop(self, robot: str) -> None:
-        link = self.t.link(robot)
-        if link is not None and link.online:
-            try:
-                link.drive(0.0, 0.0)
-            except Exception:
-                pass  # the agent's deadman stops the robot anyway
+    def _conn(self) -> Connection:
+        conn = self.teleop.connections.get(request.sid)
+        if conn is None:
+            raise Conflict("this connection is closing", code="disconnected")
+        return conn
+
+    def cut_off(self, sid: str) -> None:
+        """A flooding connection: its robot stops, its lease and requests go, it is disconnected."""
+        conn = self.teleop.connections.close(sid)
+        if conn is None:
+            return  # another event of this connection cut it off already
+        for robot in self.teleop.leases.dropped(sid):
+            self.teleop.stop(robot, conn, close=True)
+            self._broadcast(robot)
+        conn.closed = True
+        self.disconnect(sid)
 
     # events
     @require("teleop.view")
     @for_robot
     def on_join(self, robot, data):
-        from flask_socketio import join_room
-
-        join_room(f"robot:{robot}")
-        return {"ok": True, "state": self.t.state(robot)}
+        self.watchers.setdefault(robot, set()).add(request.sid)
+        return {"ok": True, "state": self.teleop.state(robot, request.sid)}
 
     @require("teleop.drive")
     @for_robot
     def on_acquire(self, robot, data):
-        me = socket_principal().name
         try:
-            self.t.leases.acquire(robot, me, request.sid)
-        except LeaseError as exc:
-            self._broadcast(robot)
-            return _error("lease_held", str(exc), 409)
+            self.teleop.leases.acquire(robot, socket_principal().name, request.sid)
+        finally:
+            self._broadcast(robot)  # the driver sees the request, or everyone the new driver
         audit("teleop_acquire", robot)
-        self._broadcast(robot)
         return {"ok": True}
 
     @require("teleop.drive")
     @for_robot
     def on_release(self, robot, data):
-        if self.t.leases.release(robot, socket_principal().name):
-            self._stop(robot)
+        if self.teleop.leases.release(robot, request.sid):
+            self.teleop.stop(robot, self._conn())
         self._broadcast(robot)
         return {"ok": True}
 
@@ -210,13 +226,12 @@ class TeleopNamespace(PackageNamespace):
     def on_grant(self, robot, data):
         to = data.get("to")
         if not isinstance(to, str) or not to:
-            return _error("invalid", "give 'to': the user who gets control")
-        p = socket_principal()
-        try:
-            self.t.leases.grant(robot, p.name, to, p.can("teleop.override"))
-        except LeaseError as exc:
-            return _error("forbidden", str(exc), 403)
-        self._stop(robot)
+            raise Invalid("give 'to': the user who gets control")
+        may_override = not self.teleop.leases.holds(robot, request.sid)
+        if may_override:  # not the driver: only with the override, and a recent login
+            check("teleop.override", socket_principal())
+        self.teleop.leases.grant(robot, request.sid, to, may_override)
+        self.teleop.stop(robot)
         audit("teleop_grant", robot, to=to)
         self._broadcast(robot)
         return {"ok": True}
@@ -224,8 +239,8 @@ class TeleopNamespace(PackageNamespace):
     @require("teleop.override")
     @for_robot
     def on_takeover(self, robot, data):
-        self._stop(robot)
-        _, previous = self.t.leases.take_over(robot, socket_principal().name, request.sid)
+        previous = self.teleop.leases.take_over(robot, socket_principal().name, request.sid)
+        self.teleop.stop(robot)  # after the lease moved: no command of the previous driver follows
         audit("teleop_takeover", robot, previous=previous)
         self._broadcast(robot)
         return {"ok": True, "previous": previous}
@@ -233,30 +248,32 @@ class TeleopNamespace(PackageNamespace):
     @require("teleop.drive")
     @for_robot
     def on_drive(self, robot, data):
-        me, sid = socket_principal().name, request.sid
-        s = self.t.settings
-        if not self.t.rate.allow(sid, s.command_rate_hz * 1.5):
-            return _error("rate_limited", "too many commands", 429)
-        v, omega, seq = _number(data.get("v")), _number(data.get("omega")), data.get("seq")
-        if v is None or omega is None or not isinstance(seq, int) or isinstance(seq, bool):
-            if self.t.leases.get(robot).holder == me:
-                self._stop(robot)  # when in doubt, stop
-            return _error("invalid", "v and omega must be finite numbers and seq an integer")
-        if not self.t.leases.touch(robot, me, sid):
-            holder = self.t.leases.get(robot).holder
-            return _error("not_driver", f"{holder} is driving" if holder else "take control first", 409)
-        link = self.t.link(robot)
-        held = self.t.hold_reason(link)
+        sid, conn, s = request.sid, self._conn(), self.teleop.settings
+        if not conn.commands.take():
+            raise RateLimited("too many commands")
+        v, omega, seq = _number(data.get("v")), _number(data.get("omega")), _seq(data.get("seq"))
+        if v is None or omega is None or seq is None:
+            if self.teleop.leases.holds(robot, sid):
+                self.teleop.stop(robot, conn)  # when in doubt, stop
+            raise Invalid("v and omega must be finite numbers and seq an integer")
+        if not self.teleop.leases.touch(robot, sid):
+            holder = self.teleop.leases.view(robot)["holder"]
+            raise Conflict(f"{holder} is driving" if holder else "take control first", code="not_driver")
+        link = self.teleop.link(robot)
+        held = self.teleop.hold_reason(link)
         if held:
-            self._stop(robot)
+            self.teleop.stop(robot, conn, seq)
             return {"ok": True, "seq": seq, "held": held, "applied": {"v": 0.0, "omega": 0.0}}
         v = max(-s.max_speed, min(s.max_speed, v))
         omega = max(-s.max_turn, min(s.max_turn, omega))
         sent = time.monotonic()
         try:
-            link_seq = link.drive(v, omega)
-        except Exception as exc:
-            return _error("robot_unreachable", str(exc), 503)
+            link_seq = self.teleop.connections.drive(robot, conn, seq, lambda: self.teleop.leases.holds(robot, sid),
+                                                     lambda: link.drive(v, omega))
+        except LinkError as exc:
+            raise Unavailable(str(exc), code="robot_unreachable") from None
+        if link_seq is None:  # a newer command, or a stop, was handled first
+            return {"ok": True, "seq": seq, "superseded": True, "held": None, "applied": None}
         ack = link.wait_ack(link_seq, timeout=0.25)
         if ack is None:
             return {"ok": True, "seq": seq, "held": "no acknowledgement from the robot", "applied": None}
@@ -266,16 +283,16 @@ class TeleopNamespace(PackageNamespace):
     @require("teleop.drive")
     @for_robot
     def on_stop(self, robot, data):
-        if self.t.leases.get(robot).holder == socket_principal().name:
-            self._stop(robot)
+        if self.teleop.leases.holds(robot, request.sid):
+            self.teleop.stop(robot, self._conn(), _seq(data.get("seq")))
         return {"ok": True}
 
     def _latch(self, robot: str, send, action: str) -> dict:
         """Send an e-stop change to the robot, audit it, and show everyone the new state."""
         try:
-            send(self.t.link(robot))
-        except Exception as exc:
-            return _error("robot_unreachable", str(exc), 503)
+            send(self.teleop.link(robot))
+        except LinkError as exc:
+            raise Unavailable(str(exc), code="robot_unreachable") from None
         audit(action, robot)
         time.sleep(0.05)  # the agent's e-stop event arrives before the state is broadcast
         self._broadcast(robot)
@@ -293,10 +310,15 @@ class TeleopNamespace(PackageNamespace):
         return self._latch(robot, lambda link: link.clear_estop(), "teleop_clear_estop")
 
     def disconnected(self) -> None:
-        self.t.rate.forget(request.sid)
-        for robot in self.t.leases.dropped(request.sid):
-            self._stop(robot)
+        sid = request.sid
+        for watchers in self.watchers.values():
+            watchers.discard(sid)
+        conn = self.teleop.connections.close(sid)
+        for robot in self.teleop.leases.dropped(sid):
+            self.teleop.stop(robot, conn, close=True)
             self._broadcast(robot)
+        if conn is not None:
+            conn.closed = True
 
 
 def create_blueprint(teleop: Teleop) -> ApiBlueprint:
@@ -305,10 +327,7 @@ def create_blueprint(teleop: Teleop) -> ApiBlueprint:
     @api.get("/<robot>/state", permission=teleop.pkg.permission("view"), response=TeleopState,
              summary="Pose, commanded and measured velocity, lease holder and e-stop of a robot")
     def robot_state(robot: str):
-        try:
-            return teleop.state(robot)
-        except KeyError:
-            raise not_found(f"robot {robot!r}") from None
+        return teleop.state(robot)
 
     return api
 
@@ -340,4 +359,4 @@ def dashboard_page_context(package, page):
     return {"robots": robots, "robot": chosen, "camera_id": cameras[0] if cameras else None,
             "settings": package.settings,
             "state_url": url_for("teleop.robot_state", robot=chosen) if chosen else None,
-            "camera_js": url_for("cms.package_static", pkg="camera", filename="camera-view.js")}
+            "camera_js": package.peer_static_url("camera", "camera-view.js")}

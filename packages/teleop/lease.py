@@ -1,6 +1,9 @@
-"""The control lease: one driver per robot. Others see who drives and may ask for control; the
-holder or an operator grants it, an operator can take over, and the lease lapses after
-inactivity."""
+"""The control lease: one driver per robot, and the driver is one connection (a browser tab),
+not a user name: another tab of the same user, or another person on the same embed link, asks
+for control like anyone else. Others see who drives and may ask; the holder, or someone with
+the override, grants control to a connection that asked; an override takes over; the lease
+lapses after a time without commands. A plain service: it takes its clocks, so its rules are
+tested with a fake one, and the Socket.IO handlers are a thin adapter over it."""
 
 from __future__ import annotations
 
@@ -9,101 +12,135 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-
-@dataclass
-class Lease:
-    holder: str | None = None  # user name
-    sid: str | None = None  # the holder's Socket.IO connection
-    since: float = 0.0
-    last_active: float = 0.0
-    requests: list[str] = field(default_factory=list)
-
-    def public(self) -> dict:
-        return {"holder": self.holder, "since": self.since or None, "requests": list(self.requests)}
+from dashboard.api import Conflict, Forbidden, NotFound
 
 
-class LeaseError(Exception):
+class NoSuchRobot(NotFound):
     pass
 
 
+class LeaseHeld(Conflict):
+    code = "lease_held"
+
+
+class NotAllowed(Forbidden):
+    pass
+
+
+@dataclass(frozen=True)
+class Request:
+    user: str
+    connection: str
+
+
+@dataclass
+class Lease:
+    holder: str | None = None  # the driver's name, as others see it
+    connection: str | None = None  # the driver's connection: the only one that may drive
+    since: float | None = None  # wall clock, for display
+    last_active: float = 0.0  # the service's clock
+    requests: list[Request] = field(default_factory=list)
+
+    def public(self, connection: str | None = None) -> dict:
+        """What anyone may see; with ``connection``, also whether that connection drives."""
+        info = {"holder": self.holder, "since": self.since, "requests": [r.user for r in self.requests]}
+        if connection is not None:
+            info["yours"] = self.holder is not None and self.connection == connection
+        return info
+
+
 class Leases:
-    def __init__(self, timeout_s: Callable[[], float]):
-        self.timeout_s = timeout_s  # read at every use, so a settings change applies at once
+    """The leases of the robots for which ``exists(robot)`` is true (no lease is ever made for
+    any other name). ``timeout_s()`` is read at each use, so a settings change applies at once."""
+
+    def __init__(self, exists: Callable[[str], bool], timeout_s: Callable[[], float],
+                 clock: Callable[[], float] = time.monotonic, wall_clock: Callable[[], float] = time.time):
+        self.exists, self.timeout_s, self.clock, self.wall_clock = exists, timeout_s, clock, wall_clock
         self._leases: dict[str, Lease] = {}
         self._lock = threading.Lock()
 
-    def get(self, robot: str) -> Lease:
+    # -- reading ----------------------------------------------------------------------------------
+    def view(self, robot: str, connection: str | None = None) -> dict:
         with self._lock:
-            lease = self._leases.setdefault(robot, Lease())
-            self._expire(lease, time.monotonic())
-            return lease
+            return self._lease(robot).public(connection)
 
-    def _expire(self, lease: Lease, now: float) -> None:
-        if lease.holder and now - lease.last_active > self.timeout_s():
-            lease.holder = lease.sid = None
+    def holds(self, robot: str, connection: str) -> bool:
+        with self._lock:
+            lease = self._lease(robot)
+            return lease.holder is not None and lease.connection == connection
 
-    def acquire(self, robot: str, user: str, sid: str) -> Lease:
+    # -- rules ------------------------------------------------------------------------------------
+    def acquire(self, robot: str, user: str, connection: str) -> None:
         """Take a free lease (or refresh one's own); otherwise queue a request and raise."""
-        now = time.monotonic()
         with self._lock:
-            lease = self._leases.setdefault(robot, Lease())
-            self._expire(lease, now)
-            if lease.holder in (None, user):
-                if lease.holder is None:
-                    lease.since = time.time()
-                lease.holder, lease.sid, lease.last_active = user, sid, now
-                if user in lease.requests:
-                    lease.requests.remove(user)
-                return lease
-            if user not in lease.requests:
-                lease.requests.append(user)
-            raise LeaseError(f"{lease.holder} is driving {robot}; your request was sent")
+            lease = self._lease(robot)
+            if lease.holder is not None and lease.connection != connection:
+                if Request(user, connection) not in lease.requests:
+                    lease.requests.append(Request(user, connection))
+                raise LeaseHeld(f"{lease.holder} is driving {robot}; your request was sent")
+            self._hand(lease, user, connection)
 
-    def grant(self, robot: str, by: str, to: str, is_operator: bool) -> Lease:
+    def grant(self, robot: str, by_connection: str, to: str, may_override: bool) -> None:
+        """Hand the lease to the connection of ``to`` that asked for it first."""
         with self._lock:
-            lease = self._leases.setdefault(robot, Lease())
-            self._expire(lease, time.monotonic())
-            if lease.holder not in (None, by) and not is_operator:
-                raise LeaseError("only the driver or an operator can hand over control")
-            if to not in lease.requests and not is_operator:
-                raise LeaseError(f"{to} has not asked for control")
-            lease.holder, lease.sid, lease.since, lease.last_active = to, None, time.time(), time.monotonic()
-            lease.requests = [u for u in lease.requests if u != to]
-            return lease
+            lease = self._lease(robot)
+            if lease.connection != by_connection and lease.holder is not None and not may_override:
+                raise NotAllowed("only the driver or an operator can hand over control")
+            asked = next((r for r in lease.requests if r.user == to), None)
+            if asked is None:
+                raise NotAllowed(f"{to} has not asked for control of {robot}")
+            self._hand(lease, asked.user, asked.connection)
 
-    def take_over(self, robot: str, user: str, sid: str) -> tuple[Lease, str | None]:
+    def take_over(self, robot: str, user: str, connection: str) -> str | None:
+        """Take the lease whoever holds it; returns the previous holder."""
         with self._lock:
-            lease = self._leases.setdefault(robot, Lease())
+            lease = self._lease(robot)
             previous = lease.holder
-            lease.holder, lease.sid, lease.since, lease.last_active = user, sid, time.time(), time.monotonic()
-            lease.requests = [u for u in lease.requests if u != user]
-            return lease, previous
+            self._hand(lease, user, connection)
+            return previous
 
-    def touch(self, robot: str, user: str, sid: str) -> bool:
-        """A command from ``user``: refresh the lease if they hold it. False if they do not."""
-        now = time.monotonic()
+    def touch(self, robot: str, connection: str) -> bool:
+        """A command from ``connection``: refresh the lease if it holds it; False if not."""
         with self._lock:
-            lease = self._leases.setdefault(robot, Lease())
-            self._expire(lease, now)
-            if lease.holder != user:
+            lease = self._lease(robot)
+            if lease.holder is None or lease.connection != connection:
                 return False
-            lease.sid, lease.last_active = sid, now
+            lease.last_active = self.clock()
             return True
 
-    def release(self, robot: str, user: str) -> bool:
+    def release(self, robot: str, connection: str) -> bool:
+        """True if ``connection`` held the lease (it is free now)."""
         with self._lock:
-            lease = self._leases.setdefault(robot, Lease())
-            if lease.holder != user:
+            lease = self._lease(robot)
+            if lease.holder is None or lease.connection != connection:
                 return False
-            lease.holder = lease.sid = None
+            lease.holder = lease.connection = lease.since = None
             return True
 
-    def dropped(self, sid: str) -> list[str]:
-        """The connection ``sid`` closed: release what it held; the robots it was driving."""
+    def dropped(self, connection: str) -> list[str]:
+        """``connection`` closed: its leases are free, its requests gone; the robots it drove."""
         robots = []
         with self._lock:
             for robot, lease in self._leases.items():
-                if lease.sid == sid:
-                    lease.holder = lease.sid = None
+                lease.requests = [r for r in lease.requests if r.connection != connection]
+                if lease.holder is not None and lease.connection == connection:
+                    lease.holder = lease.connection = lease.since = None
                     robots.append(robot)
         return robots
+
+    # -- inside the lock ----------------------------------------------------------------------------
+    def _lease(self, robot: str) -> Lease:
+        lease = self._leases.get(robot)
+        if lease is None:
+            if not self.exists(robot):
+                raise NoSuchRobot(f"no robot {robot!r}")
+            lease = self._leases[robot] = Lease()
+        if lease.holder is not None and self.clock() - lease.last_active > self.timeout_s():
+            lease.holder = lease.connection = lease.since = None  # lapsed
+        return lease
+
+    def _hand(self, lease: Lease, user: str, connection: str) -> None:
+        if lease.connection != connection or lease.holder is None:
+            lease.since = self.wall_clock()
+        lease.holder, lease.connection, lease.last_active = user, connection, self.clock()
+        lease.requests = [r for r in lease.requests if r.connection != connection]

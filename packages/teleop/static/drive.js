@@ -21,7 +21,7 @@
     measured: $("measured"), rtt: $("rtt"), hold: $("hold-reason"), age: $("video-age"), fps: $("video-fps"),
   };
   const socket = window.io("/teleop", window.dashboard.socketOptions());
-  const state = { holder: null, estop: false, connected: false };
+  const state = { holder: null, yours: false, estop: false, connected: false };
   const input = { joystick: null, keys: new Set(), gamepad: null };
   let seq = 0;
   let moving = false; // whether the last thing we sent was motion
@@ -33,16 +33,22 @@
   }) : null;
 
   // --- lease and state -----------------------------------------------------------------------
-  const iDrive = () => state.connected && state.holder === cfg.user;
+  // The lease belongs to this connection (this tab), not to the user: only the socket's state
+  // says whether it is ours ("yours"); the REST poll can only show that it no longer is.
+  const iDrive = () => state.connected && state.yours;
   function render(s) {
     state.holder = s.lease.holder;
+    if ("yours" in s.lease) state.yours = s.lease.yours;
+    else if (s.lease.holder !== cfg.user) state.yours = false;
     state.estop = !!s.estop;
     ui.lease.textContent = !s.online ? `${cfg.robot} is offline`
-      : s.lease.holder ? (s.lease.holder === cfg.user ? "You are driving." : `${s.lease.holder} is driving.`)
+      : iDrive() ? "You are driving."
+      : s.lease.holder === cfg.user ? "You are driving in another window."
+      : s.lease.holder ? `${s.lease.holder} is driving.`
       : "Nobody is driving.";
     ui.lease.dataset.holder = s.lease.holder || "";
     ui.acquire.hidden = !cfg.canDrive || iDrive();
-    ui.acquire.textContent = s.lease.holder && s.lease.holder !== cfg.user ? "Ask for control" : "Take control";
+    ui.acquire.textContent = s.lease.holder && !iDrive() ? "Ask for control" : "Take control";
     ui.release.hidden = !iDrive();
     ui.takeover.hidden = !cfg.canOverride || !s.lease.holder || iDrive();
     ui.clear.hidden = !cfg.canOverride || !state.estop;
@@ -70,7 +76,9 @@
     state.connected = true;
     socket.emit("join", { robot: cfg.robot }, (ack) => { if (ack && ack.ok) render(ack.state); });
   });
-  socket.on("disconnect", () => { state.connected = false; moving = false; setHold("disconnected from the dashboard", true); });
+  socket.on("disconnect", () => {
+    state.connected = false; state.yours = false; moving = false; setHold("disconnected from the dashboard", true);
+  });
   socket.on("state", render);
   ui.acquire.addEventListener("click", () => socket.emit("acquire", { robot: cfg.robot }, show));
   ui.release.addEventListener("click", () => { sendStop(); socket.emit("release", { robot: cfg.robot }, show); });
@@ -153,7 +161,7 @@
     if (!state.connected) return;
     moving = false;
     ui.commanded.textContent = "0.00 m/s · 0.00 rad/s";
-    socket.emit("stop", { robot: cfg.robot });
+    socket.emit("stop", { robot: cfg.robot, seq }); // no drive command up to seq may follow it
   }
   function tick() {
     pollGamepad();
@@ -176,6 +184,7 @@
       rttMs = performance.now() - sent;
       ui.rtt.textContent = `${rttMs.toFixed(0)} ms`;
       if (!ack.ok) { ui.acked.textContent = ack.error.message; return; }
+      if (ack.superseded) return; // a newer command (or a stop) was handled first
       ui.acked.textContent = ack.held ? `held: ${ack.held}` : `${num(ack.applied.v)} m/s · ${num(ack.applied.omega)} rad/s`;
       if (ack.held) setHold(ack.held, false);
     });
