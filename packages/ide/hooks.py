@@ -115,8 +115,12 @@ def create_api(package) -> ApiBlueprint:
         audit(f"ide.{action}", spec.id)
         return describe(spec, current_principal.name)
 
+    cannot_start = {409: "no free display", 429: "the instance limit is reached",
+                    503: "a program the service needs is not installed"}
+
     @api.post("/services/<service>/start", permission=view, response=ServiceState, status=202,
-              summary="Start a service (needs its permission and a recent login); returns at once")
+              summary="Start a service (needs its permission and a recent login); returns at once",
+              errors=cannot_start)
     def start(service: str):
         return _control(service, "start")
 
@@ -126,7 +130,7 @@ def create_api(package) -> ApiBlueprint:
         return _control(service, "stop")
 
     @api.post("/services/<service>/restart", permission=view, response=ServiceState, status=202,
-              summary="Stop and start again")
+              summary="Stop and start again", errors=cannot_start)
     def restart(service: str):
         return _control(service, "restart")
 

@@ -193,6 +193,8 @@ def test_openapi_keeps_each_model_and_documents_the_error_statuses(app, accounts
     assert {"201", "400", "401", "403", "415", "422", "429", "default"} <= set(add_user)
     remove_user = doc["paths"]["/api/core/users/{name}"]["delete"]["responses"]
     assert {"204", "404", "default"} <= set(remove_user)
+    ide_start = doc["paths"]["/api/ide/services/{service}/start"]["post"]["responses"]
+    assert {"202", "404", "409", "429", "503"} <= set(ide_start)  # what the route itself declares
     # the statuses a client meets are in the document, with the error body
     admin = {"Authorization": f"Bearer {accounts['admin']}"}
     client = app.test_client()
