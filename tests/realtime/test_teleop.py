@@ -200,3 +200,62 @@ def test_health_matches_psutil_and_checks_report(robot_app):
     assert checks[f"{ROBOT}.link"]["status"] == "ok" and checks[f"{ROBOT}.battery"]["status"] == "ok"
     assert checks[f"{ROBOT}.latency"]["status"] in ("ok", "unknown")
     assert "dashboard.cpu" in checks and "dashboard.disk" in checks
+
+
+def test_the_lease_belongs_to_a_connection(robot_app):
+    """Two connections of one user (two tabs): only the one that acquired drives; closing it
+    stops the robot and frees the lease, and the other tab still cannot drive until it acquires."""
+    tab1, tab2 = sio(robot_app, "operator"), sio(robot_app, "operator")
+    assert call(tab1, "join", {"robot": ROBOT})["state"]["lease"]["yours"] is False
+    assert call(tab1, "acquire", {"robot": ROBOT})["ok"]
+    assert call(tab2, "drive", {"robot": ROBOT, "v": 0.2, "omega": 0, "seq": 1})["error"]["code"] == "not_driver"
+    assert call(tab2, "acquire", {"robot": ROBOT})["error"]["code"] == "lease_held"  # a request, as anyone's
+    assert call(tab2, "join", {"robot": ROBOT})["state"]["lease"] == {
+        "holder": "operator", "since": pytest.approx(time.time(), abs=5), "requests": ["operator"], "yours": False}
+    assert call(tab1, "drive", {"robot": ROBOT, "v": 0.2, "omega": 0, "seq": 1})["held"] is None
+    assert wait_for(lambda: speed(robot_app) > 0.05, 2)
+    tab1.disconnect(namespace="/teleop")
+    assert wait_for(lambda: speed(robot_app) == 0.0, 1)
+    assert call(tab2, "drive", {"robot": ROBOT, "v": 0.2, "omega": 0, "seq": 2})["error"]["code"] == "not_driver"
+    assert call(tab2, "acquire", {"robot": ROBOT})["ok"]
+    assert call(tab2, "drive", {"robot": ROBOT, "v": 0.0, "omega": 0, "seq": 3})["held"] is None
+
+
+def test_grant_to_a_user_who_did_not_ask_or_does_not_exist_is_refused(robot_app):
+    op, admin = sio(robot_app, "operator"), sio(robot_app, "admin")
+    assert call(op, "acquire", {"robot": ROBOT})["ok"]
+    for to in ("admin", "nobody-at-all"):
+        refused = call(op, "grant", {"robot": ROBOT, "to": to})
+        assert refused["error"]["code"] == "forbidden" and "has not asked" in refused["error"]["message"]
+    assert call(admin, "drive", {"robot": ROBOT, "v": 0.1, "omega": 0, "seq": 1})["error"]["code"] == "not_driver"
+    state = call(op, "join", {"robot": ROBOT})["state"]
+    assert state["lease"]["holder"] == "operator" and state["lease"]["yours"]
+
+
+def test_no_lease_or_state_for_a_robot_that_does_not_exist(robot_app):
+    op = sio(robot_app, "operator")
+    assert call(op, "acquire", {"robot": "ghost"})["error"]["code"] == "not_found"
+    headers = {"Authorization": f"Bearer {robot_app.tokens['viewer']}"}
+    assert robot_app.test_client().get("/api/teleop/ghost/state", headers=headers).status_code == 404
+
+
+def test_override_is_dangerous_it_needs_a_recent_login(robot_app):
+    from sqlalchemy import update
+
+    from dashboard.storage.schema import sessions as sessions_table
+    from helpers import login
+
+    st = robot_app.extensions["robot_dashboard"]
+    assert "teleop.override" in st.registry.dangerous_permissions
+    driver = sio(robot_app, "operator")
+    assert call(driver, "acquire", {"robot": ROBOT})["ok"]
+    browser = robot_app.test_client()
+    assert login(browser, "operator").status_code == 302
+    with st.db.transaction() as conn:
+        conn.execute(update(sessions_table).values(auth_at=time.time() - 3600))
+    socketio = st.socketio
+    late = socketio.test_client(robot_app, namespace="/teleop", flask_test_client=browser)
+    for event in ("takeover", "clear_estop"):
+        assert call(late, event, {"robot": ROBOT})["error"]["code"] == "reauth_required"
+    assert call(late, "grant", {"robot": ROBOT, "to": "operator"})["error"]["code"] == "reauth_required"
+    assert call(driver, "join", {"robot": ROBOT})["state"]["lease"]["yours"]  # nothing changed hands
