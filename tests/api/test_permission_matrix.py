@@ -26,8 +26,18 @@ def expected_grants(app):
     return lambda role, perm: role == "admin" or role in grants.get(perm, [])
 
 
+def fill(rule: str, values: dict) -> str:
+    """The rule with each argument replaced: by ``values``, else a placeholder of its type."""
+    def one(m):
+        converter, name = m.group(1), m.group(2)
+        return str(values.get(name, 1 if converter in ("int", "float") else "x"))
+
+    return re.sub(r"<(?:([^:<>()]+)(?:\([^)]*\))?:)?(\w+)>", one, rule)
+
+
 def cases(app):
-    """(method, url, permission or None for public) for every rule and method."""
+    """(method, url, permission or None for public, concrete) for every rule and method;
+    ``concrete``: every URL argument is a real one (not a placeholder that names nothing)."""
     out = []
     with app.app_context():
         rules = list(app.url_map.iter_rules())
@@ -37,15 +47,15 @@ def cases(app):
         view = app.view_functions[rule.endpoint]
         for method in sorted(rule.methods & METHODS):
             if rule.endpoint in PUBLIC_ENDPOINTS or getattr(view, "_public", False):
-                url = re.sub(r"<(?:[^:<>]+:)?(\w+)>", lambda m: SAMPLE.get(m.group(1), "x"), rule.rule)
-                out.append((method, url, None))
+                url = fill(rule.rule, SAMPLE)
+                out.append((method, url, None, set(rule.arguments) <= set(SAMPLE)))
             elif hasattr(view, "_permission_resolver"):  # generic routes: pages, proxied services
                 for args, permission in examples[rule.endpoint]:
-                    url = re.sub(r"<(?:[^:<>]+:)?(\w+)>", lambda m: str(args.get(m.group(1), "x")), rule.rule)
-                    out.append((method, url, permission))
+                    url = fill(rule.rule, args)
+                    out.append((method, url, permission, set(rule.arguments) <= set(args)))
             else:
-                url = re.sub(r"<(?:[^:<>]+:)?(\w+)>", lambda m: SAMPLE.get(m.group(1), "x"), rule.rule)
-                out.append((method, url, view._permission))
+                url = fill(rule.rule, SAMPLE)
+                out.append((method, url, view._permission, not rule.arguments))
     return out
 
 
@@ -58,6 +68,19 @@ def refused_by_access_control(resp) -> bool:
     if resp.is_json:
         return resp.json.get("error", {}).get("code") in ACCESS_CODES
     return any(f'data-code="{c}"' in resp.get_data(as_text=True) for c in ACCESS_CODES)
+
+
+def answered_as_allowed(concrete: bool, resp) -> bool:
+    """What a principal that holds the permission must get: success, or the route's own typed
+    answer to the matrix's bare request (no body: 415; a required query missing: 422; a stopped
+    service: 503; a placeholder argument: 404), never an access refusal and never a server
+    error. A concrete URL (every argument real) names something that exists: not 404."""
+    if resp.status_code < 400:
+        return True
+    code = resp.json.get("error", {}).get("code") if resp.is_json else None
+    if code is None or code in (*ACCESS_CODES, "internal_error") or resp.status_code == 500:
+        return False
+    return not (concrete and resp.status_code == 404)
 
 
 def test_every_route_declares_a_permission(full_app):
@@ -75,7 +98,7 @@ def test_matrix_over_every_route(full_app, accounts_for):
     all_cases = cases(full_app)
     assert len(all_cases) > 40  # the enumeration really found the API
     failures = []
-    for method, url, perm in all_cases:
+    for method, url, perm, concrete in all_cases:
         if url == "/logout":
             continue  # checked below: it would end the session used for the other cases
         anon = anonymous.open(url, method=method, headers={"Accept": "application/json", "X-CSRFToken": csrf})
@@ -88,7 +111,7 @@ def test_matrix_over_every_route(full_app, accounts_for):
         for role in ROLES:
             resp = client.open(url, method=method, headers={"Authorization": f"Bearer {tokens[role]}"})
             allowed = may(role, perm)
-            if allowed and resp.status_code in (401, 403):
+            if allowed and not answered_as_allowed(concrete, resp):
                 failures.append((method, url, role, resp.status_code, "should be allowed", perm))
             if not allowed and resp.status_code != 403:
                 failures.append((method, url, role, resp.status_code, "should be refused", perm))
