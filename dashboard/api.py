@@ -17,7 +17,7 @@ from .web.direct_emit import BinaryEvent, Channel
 from .web.raw_connection import client_socket, served_directly
 from .web.realtime import PackageNamespace, realtime_connections, socket_principal, still_valid
 from .web.rest import ApiBlueprint, ApiError, ApiModel, not_found
-from .web.security import allow_framing_from, same_origin_only
+from .web.security import allow_framing_from, cross_site_form, same_origin_only
 
 
 def audit(action: str, target: str = "", *, ok: bool = True, **detail) -> None:
@@ -65,11 +65,51 @@ def support_snapshot() -> dict:
             "packages": st.registry.all_described(), "redact": redact}
 
 
+EXTERNAL_CREDENTIAL_MAX_TTL_S = 12 * 3600
+
+
+def external_account(name: str, role: str, display_name: str = "") -> dict:
+    """The account of a person authenticated by another system (an LTI platform), created on
+    first use with ``role`` and no password (it can never log in with one); an existing
+    external account gets ``role`` and ``display_name``. A password account of that name is
+    refused (Conflict): another system cannot take over a local account."""
+    from .auth import users
+    from .state import state
+
+    db = state().db
+    if users.get_user(db, name) is None:
+        try:
+            user = users.create_external_user(db, name, role, display_name)
+        except users.UserError as exc:
+            raise Invalid(str(exc), code="invalid_user") from exc
+        admin.accounts.record(None, "user_add", name, role=role, external=True)
+        return user
+    if not users.is_external(db, name):
+        raise Conflict(f"user {name!r} is a local account", code="invalid_user")
+    return admin.accounts.change_user(None, name, role=role, display_name=display_name)
+
+
+def external_credential(name: str, ttl_s: float, label: str = "") -> str:
+    """A short-lived bearer credential (an API token with the account's role) for an external
+    account only, for one browser tab of that person: it is never put in a cookie."""
+    from .auth import tokens, users
+    from .state import state
+
+    db = state().db
+    user = users.get_user(db, name)
+    if user is None or not users.is_external(db, name):
+        raise Forbidden(f"{name!r} is not an external account")
+    if not 0 < ttl_s <= EXTERNAL_CREDENTIAL_MAX_TTL_S:
+        raise Invalid(f"lifetime must be between 0 and {EXTERNAL_CREDENTIAL_MAX_TTL_S} s")
+    secret, _ = tokens.create(db, user["id"], user["role"], label, ttl_s)
+    return secret
+
+
 __all__ = [
     "AccessDenied", "ApiBlueprint", "ApiError", "ApiModel", "BinaryEvent", "Channel", "Conflict", "CoreSettings",
     "DomainError", "Forbidden", "Invalid", "LinkError", "Migration", "NotFound", "Package", "PackageError",
     "PackageNamespace", "RateLimited", "Robot", "TokenBucket", "Unavailable", "__version__", "admin", "allow_framing_from", "audit",
-    "check", "client_socket", "current_principal", "direct_channel", "hookimpl", "not_found", "public",
+    "check", "client_socket", "cross_site_form", "current_principal", "direct_channel", "external_account", "external_credential", "hookimpl", "not_found", "public",
     "realtime_connections", "require", "require_dynamic", "same_origin_only", "served_directly", "server_health",
     "socket_error", "socket_principal", "still_valid", "support_snapshot",
 ]

@@ -131,3 +131,25 @@ def remove_user(db: Database, name: str) -> None:
         raise UserError("cannot remove the last admin")
     with db.transaction() as conn:
         conn.execute(delete(users).where(users.c.id == user["id"]))
+
+
+NO_PASSWORD = "!"  # never a valid hash: the account exists but cannot log in with a password
+
+
+def create_external_user(db: Database, name: str, role: str, display_name: str = "") -> dict:
+    """An account whose person is authenticated elsewhere (an LTI platform): no password."""
+    validate_name(name)
+    if not roles.role_exists(db, role):
+        raise UserError(f"no role {role!r}")
+    with db.transaction() as conn:
+        if conn.execute(select(users.c.id).where(users.c.name == name)).first():
+            raise UserError(f"user {name!r} already exists")
+        conn.execute(insert(users).values(name=name, display_name=(display_name or "")[:128],
+                                          password_hash=NO_PASSWORD, role=role, created_at=now()))
+    return get_user(db, name)
+
+
+def is_external(db: Database, name: str) -> bool:
+    with db.transaction() as conn:
+        found = conn.execute(select(users.c.password_hash).where(users.c.name == name)).first()
+    return found is not None and found[0] == NO_PASSWORD

@@ -69,6 +69,14 @@ def authenticated_by_header() -> bool:
     return kind in ("token", "embed") and current_user.credential == header[7:].strip()
 
 
+def cross_site_form(view):
+    """Mark a view that accepts form posts from another site without a session or CSRF token
+    because the form itself carries a signed, single-use credential that the view verifies
+    (an LTI 1.3 login initiation or launch). Such a view must not act on cookies."""
+    view.cross_site_form = True
+    return view
+
+
 def allow_framing_from(origins: list[str]) -> None:
     """Called by embed views: this response may be framed by the configured origins."""
     g.frame_ancestors = " ".join(["'self'", *origins])
@@ -154,6 +162,8 @@ def register(app) -> None:
     @app.before_request
     def _csrf_for_cookie_sessions():
         if request.method in UNSAFE and not authenticated_by_header():
+            if getattr(app.view_functions.get(request.endpoint), "cross_site_form", False):
+                return  # its body is a signed credential the view checks (an LTI launch)
             blueprint = app.blueprints.get(request.blueprint or "")
             if getattr(blueprint, "same_origin_writes", False):
                 same_origin_only()  # package mounts serve third-party clients (an editor, noVNC)
