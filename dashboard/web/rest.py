@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, TypeAdapter, ValidationError
 
 from ..auth.permissions import public as mark_public
 from ..errors import DomainError, NotFound
+from .security import SESSION_COOKIE
 from ..auth.permissions import require
 
 
@@ -233,7 +234,7 @@ def openapi_document(app, title: str, version: str) -> dict:
         "components": {
             "schemas": dict(sorted(components.items())),
             "securitySchemes": {
-                "session": {"type": "apiKey", "in": "cookie", "name": "session",
+                "session": {"type": "apiKey", "in": "cookie", "name": SESSION_COOKIE,
                             "description": "Browser session; unsafe methods also need the X-CSRFToken header"},
                 "bearer": {"type": "http", "scheme": "bearer", "description": "API token (dashboard tokens create)"},
             },

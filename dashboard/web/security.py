@@ -11,6 +11,7 @@ from flask_wtf.csrf import CSRFProtect
 
 csrf = CSRFProtect()
 UNSAFE = {"POST", "PUT", "PATCH", "DELETE"}
+SESSION_COOKIE = "rd_session"
 
 
 class SessionInterface(SecureCookieSessionInterface):
@@ -155,7 +156,7 @@ def register(app) -> None:
         WTF_CSRF_TIME_LIMIT=None,  # the token lives as long as the session
         SESSION_COOKIE_HTTPONLY=True,
         SESSION_COOKIE_SAMESITE="Lax",
-        SESSION_COOKIE_NAME="rd_session",
+        SESSION_COOKIE_NAME=SESSION_COOKIE,
     )
     csrf.init_app(app)
 

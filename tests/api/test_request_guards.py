@@ -82,3 +82,10 @@ def test_deeply_nested_json_is_a_400_on_every_json_endpoint(app, accounts):
             if resp.status_code != 400 or resp.json["error"]["code"] != "malformed_json":
                 failures.append((method, url, resp.status_code))
     assert failures == []
+
+
+def test_openapi_names_the_session_cookie_the_dashboard_sets(app, accounts):
+    doc = app.test_client().get("/api/openapi.json").json
+    cookie = doc["components"]["securitySchemes"]["session"]
+    assert cookie == {**cookie, "in": "cookie", "name": "rd_session"}
+    assert app.config["SESSION_COOKIE_NAME"] == "rd_session"
