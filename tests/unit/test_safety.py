@@ -68,3 +68,37 @@ def test_estop_latches_until_cleared():
 def test_deadman_is_bounded(deadman):
     with pytest.raises(ValueError):
         Limits(deadman_s=deadman)
+
+
+def test_the_deadman_fires_on_its_own_thread_without_any_event_loop():
+    """The control loop is a thread of its own: with no asyncio loop running at all (as if the
+    link's loop were stuck), the output still goes to zero one deadman after the last command."""
+    import threading
+    import time
+
+    from robot_agent.agent import ControlLoop
+
+    class Recorder:
+        def __init__(self):
+            self.applied: list[tuple[float, float, float]] = []
+            self.lock = threading.Lock()
+
+        def apply_velocity(self, v, omega):
+            with self.lock:
+                self.applied.append((time.monotonic(), v, omega))
+
+    backend = Recorder()
+    s = Safety(Limits(deadman_s=0.2, max_accel=100))
+    loop = ControlLoop(s, backend)
+    loop.start()
+    try:
+        commanded = time.monotonic()
+        s.command("a", 0.3, 0, now=commanded)
+        time.sleep(0.5)
+    finally:
+        loop.stop()
+    moving = [t for t, v, _ in backend.applied if v > 0]
+    stopped = [t for t, v, _ in backend.applied if v == 0 and t > commanded + 0.05]
+    assert moving and stopped
+    assert stopped[0] - commanded < 0.2 + 0.05  # the deadman, plus at most a tick or two
+    assert all(v == 0 for t, v, _ in backend.applied if t > stopped[0])
