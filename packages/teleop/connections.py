@@ -6,9 +6,10 @@ may be handled out of order, and a client that does not wait for acknowledgement
 backlog of them. Hence:
 
 - only a drive command newer (by its ``seq``) than every one already sent, and than the last
-  stop, is sent: an older one, handled late, is dropped unread ("superseded");
-- a stop (stop, release, e-stop, takeover, grant, disconnect) raises that barrier and is sent
-  under the same lock as drive commands, so no older command can follow it to the robot;
+  stop, is sent: an older one, handled late, is dropped unsent ("superseded");
+- a stop (stop, release, takeover, grant, disconnect) raises that barrier and is sent under the
+  robot's lock, the one drive commands are sent under after checking the lease again, so no
+  command handled after a stop, but sent before it or by a former driver, follows it;
 - a connection sends at most ``commands`` drive commands per second to the robot (the rest
   are refused, ``rate_limited``), and at most ``inputs`` events of any kind: beyond that it
   floods, and it is cut off (its robot stopped, its lease dropped, it is disconnected), so its
