@@ -76,3 +76,25 @@ def test_package_docs_list_every_setting_and_route():
     for doc, model in (("diagnostics.md", DiagnosticsSettings), ("ide.md", IdeSettings)):
         body = text(doc)
         assert [f for f in model.model_fields if f"`{f}`" not in body] == [], doc
+
+
+def test_robot_link_doc_names_every_module_of_the_contract():
+    import pkgutil
+
+    import robot_link
+
+    modules = [m.name for m in pkgutil.iter_modules(robot_link.__path__)]
+    doc = text("robot-link.md")
+    assert {"protocol", "addresses", "tokens", "host"} <= set(modules)
+    assert [m for m in modules if f"`robot_link.{m}`" not in doc] == []
+
+
+def test_packages_doc_describes_every_public_api_name():
+    import dashboard.api
+    from dashboard.robots.handle import Robot
+
+    doc = text("packages.md")
+    assert [n for n in dashboard.api.__all__ if f"`{n}" not in doc] == []
+    members = [n for n in [*Robot.__annotations__, *vars(Robot)] if not n.startswith("_")]
+    assert "subscribe" in members and [n for n in members if f"`{n}" not in doc] == []
+    assert "Threading rule" in doc
