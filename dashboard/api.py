@@ -105,11 +105,28 @@ def external_credential(name: str, ttl_s: float, label: str = "") -> str:
     return secret
 
 
+def external_url(endpoint: str, **values) -> str:
+    """An absolute URL for people elsewhere (a course site registering this dashboard): from
+    the configured ``public_url``; without one, the request's own, or outside a request (a
+    command line) the configured host and port."""
+    from flask import current_app, has_request_context
+
+    from .web.public_url import external_url as build
+
+    if has_request_context():
+        return build(endpoint, **values)
+    from .server import base_url
+    from .state import state
+
+    with current_app.test_request_context(base_url=base_url(state().config)):
+        return build(endpoint, **values)
+
+
 __all__ = [
     "AccessDenied", "ApiBlueprint", "ApiError", "ApiModel", "BinaryEvent", "Channel", "Conflict", "CoreSettings",
     "DomainError", "Forbidden", "Invalid", "LinkError", "Migration", "NotFound", "Package", "PackageError",
     "PackageNamespace", "RateLimited", "Robot", "TokenBucket", "Unavailable", "__version__", "admin", "allow_framing_from", "audit",
-    "check", "client_socket", "cross_site_form", "current_principal", "direct_channel", "external_account", "external_credential", "hookimpl", "not_found", "public",
+    "check", "client_socket", "cross_site_form", "current_principal", "direct_channel", "external_account", "external_credential", "external_url", "hookimpl", "not_found", "public",
     "realtime_connections", "require", "require_dynamic", "same_origin_only", "served_directly", "server_health",
     "socket_error", "socket_principal", "still_valid", "support_snapshot",
 ]
