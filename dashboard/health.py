@@ -12,7 +12,7 @@ from robot_link.host import host_health
 
 def open_sockets(fd_dir: str = "/proc/self/fd") -> int | None:
     """How many of this process's file descriptors are sockets, or None where /proc is missing.
-    (psutil's net_connections walks the kernel's whole TCP table: about 5 ms on every look.)"""
+    (psutil's net_connections walks the kernel's whole TCP table on every look.)"""
     try:
         entries = list(os.scandir(fd_dir))
     except OSError:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from flask import current_app
@@ -24,7 +24,6 @@ class DashboardState:
     direct: Any = None  # web.direct_emit.DirectEmitter: camera frames written straight to sockets
     limiter: Any = None
     robots: Any = None  # robots.registry.Robots
-    extras: dict[str, Any] = field(default_factory=dict)  # robot links etc. added by later parts
 
     def core_settings(self) -> CoreSettings:
         return self.registry.settings("core") or CoreSettings()

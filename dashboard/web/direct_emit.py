@@ -2,8 +2,8 @@
 clients at a high rate (camera frames).
 
 python-socketio encodes every emit for each client, queues it, and writes it from that
-client's own writer thread, and each acknowledgement wakes two threads and three parsers:
-about 0.4 ms of CPU per frame per viewer here. A ``BinaryEvent`` is encoded once; a fan-out
+client's own writer thread, and each acknowledgement wakes two threads and three parsers, per
+frame and viewer (the camera fan-out bench in bench/RESULTS.md measures it). A ``BinaryEvent`` is encoded once; a fan-out
 thread writes it to every ready client with one non-blocking ``sendmsg``. One epoll thread
 reads every WebSocket's input and takes the acknowledgements of direct writes out of it before
 wsproto sees them (no thread wakes per acknowledgement). The
@@ -28,8 +28,8 @@ from engineio.async_drivers._websocket_wsgi import SimpleWebSocketWSGI
 RECV_BYTES = 65536
 log = logging.getLogger("dashboard.realtime")
 _json = json.JSONEncoder(separators=(",", ":"))  # compact, as python-socketio writes it
-# The same encoding with the C encoder made once: JSONEncoder.encode builds it on every call,
-# about a third of a frame's event header here (65 instead of 85 µs in place).
+# The same encoding with the C encoder made once: JSONEncoder.encode builds one on every call,
+# a good part of a frame's event header (bench/RESULTS.md).
 _c_encode = json.encoder.c_make_encoder and json.encoder.c_make_encoder(
     None, _json.default, json.encoder.encode_basestring_ascii, None, ":", ",", False, False, True)
 

@@ -20,7 +20,7 @@ import time
 from dataclasses import dataclass, field
 
 from .outq import unpack_outq
-from .pacing import INLINE_MAX, FramePacer, send_from_link_thread
+from .pacing import INLINE_MAX, FramePacer, send_from_stream_thread
 
 ACK_POLL_S = 0.004  # how often viewers with bytes in flight are looked at again
 # A viewer is ready for the newest frame once at most this much of the previous part is still
@@ -83,7 +83,7 @@ class Fanout:
         self._pacer.arrived(time.monotonic())
         if not self.viewers:  # nobody watching: nothing to do (the part is built when someone is)
             return
-        if len(self.viewers) > INLINE_VIEWERS or send_from_link_thread(self._round, self._send_newest):
+        if len(self.viewers) > INLINE_VIEWERS or send_from_stream_thread(self._round, self._send_newest):
             self._wake()
 
     def _wake(self) -> None:

@@ -3,13 +3,14 @@ both fan-outs."""
 
 from __future__ import annotations
 
-# Up to this many viewers of a camera, the link thread sends a new frame itself as it arrives
-# (about 1 ms of work): a hand-off to the writer thread per frame costs more than the sends.
+# Up to this many viewers of a camera, the robot link's stream thread (where stream callbacks
+# run, never the thread that delivers drive acknowledgements) sends a new frame itself as it
+# arrives: a hand-off to the writer thread per frame costs more than the sends (bench/RESULTS.md).
 INLINE_MAX = 16
 
 
-def send_from_link_thread(round_lock, send_newest) -> bool:
-    """Run a sending round in the link thread, unless the writer thread is in one; True if the
+def send_from_stream_thread(round_lock, send_newest) -> bool:
+    """Run a sending round in the stream thread, unless the writer thread is in one; True if the
     writer must still look (it was busy, or a viewer is still owed the frame)."""
     if not round_lock.acquire(blocking=False):
         return True

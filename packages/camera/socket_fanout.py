@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 from dashboard.api import BinaryEvent, Channel, still_valid
 
-from .pacing import INLINE_MAX, FramePacer, send_from_link_thread
+from .pacing import INLINE_MAX, FramePacer, send_from_stream_thread
 
 POLL_S = 0.004  # how often watchers owed a frame (busy socket, rate cap) are looked at again
 IDLE_S = 2.0  # the longest sleep (the app may be gone); otherwise until the next deadline
@@ -52,7 +52,7 @@ class SocketFanout:
         self._lock = threading.Lock()
         self._wakeup = threading.Event()
         self._pacer = FramePacer()
-        self._round = threading.Lock()  # one sending round at a time: the link thread's or the writer's
+        self._round = threading.Lock()  # one sending round at a time: the stream thread's or the writer's
         self._event: tuple[int, BinaryEvent] | None = None  # (seq, encoded) of the newest frame
         self._verdicts: dict[tuple, tuple[float, bool]] = {}  # credential -> (checked at, still valid)
         link.subscribe(stream, self._on_frame)
@@ -69,7 +69,7 @@ class SocketFanout:
         self._pacer.arrived(now)
         if not self.watchers:  # nobody watching: nothing to encode
             return
-        if len(self.watchers) > INLINE_WATCHERS or send_from_link_thread(self._round, lambda: self._send_newest(now)):
+        if len(self.watchers) > INLINE_WATCHERS or send_from_stream_thread(self._round, lambda: self._send_newest(now)):
             self._wakeup.set()
 
     def _acknowledged(self, watcher: Watcher) -> None:
@@ -107,7 +107,7 @@ class SocketFanout:
     def _run(self) -> None:
         owed, due = False, 0.0
         while True:
-            # no wake-ups but for work: a frame the link thread could not send, a new watcher, an
+            # no wake-ups but for work: a frame the stream thread could not send, a new watcher, an
             # acknowledgement behind a newer frame, or the next credential re-check or ack timeout
             self._wakeup.wait(POLL_S if owed else min(max(due - time.monotonic(), POLL_S), IDLE_S))
             self._wakeup.clear()
