@@ -104,9 +104,11 @@ class _Escaped:
 
 
 def _escaped_arg(value):
-    if isinstance(value, (int, float)):
-        return value
-    return _escape(value) if isinstance(value, str) else _Escaped(value)
+    if isinstance(value, str):
+        return _escape(value)
+    if value is None or hasattr(value, "__index__") or hasattr(value, "__float__"):
+        return value  # numbers (numpy's too) keep working with %d, %x, %.2f
+    return _Escaped(value)
 
 
 class DataEscapingLogRecord(logging.LogRecord):
@@ -115,15 +117,17 @@ class DataEscapingLogRecord(logging.LogRecord):
     of the log or the support bundle. The message text itself is the program's own."""
 
     def getMessage(self) -> str:
-        msg = str(self.msg)
-        if self.args:
-            args = self.args
-            if isinstance(args, dict):
-                args = {k: _escaped_arg(v) for k, v in args.items()}
-            else:
-                args = tuple(_escaped_arg(a) for a in args)
-            msg = msg % args
-        return msg
+        if not self.args:
+            return str(self.msg)
+        args = self.args
+        if isinstance(args, dict):
+            args = {k: _escaped_arg(v) for k, v in args.items()}
+        else:
+            args = tuple(_escaped_arg(a) for a in args)
+        try:
+            return str(self.msg) % args
+        except (TypeError, ValueError):  # a format the wrappers do not suit: escape the whole line
+            return _escape(super().getMessage())
 
 
 def secure_socketio_responses(app, path: str = "/socket.io/") -> None:
