@@ -1,0 +1,43 @@
+"""Running an exercise's check in the learner's exercise folder and turning it into a score."""
+
+from __future__ import annotations
+
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+from .exercises import Exercise
+
+OUTPUT_LIMIT = 4000
+
+
+@dataclass
+class CheckResult:
+    passed: bool
+    score: float
+    maximum: float
+    output: str
+
+
+def run(exercise: Exercise, folder: Path) -> CheckResult:
+    check, grading = exercise.check, exercise.grading
+    if check is None:
+        raise ValueError(f"exercise {exercise.id!r} has no check")
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        done = subprocess.run(check.command, cwd=folder, capture_output=True, text=True, timeout=check.timeout_s,
+                              stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        return CheckResult(False, 0.0, grading.maximum, f"the check took longer than {check.timeout_s:g} s")
+    except OSError as exc:
+        return CheckResult(False, 0.0, grading.maximum, f"the check could not start: {exc}")
+    output = (done.stdout + done.stderr)[-OUTPUT_LIMIT:]
+    passed = done.returncode == 0
+    if grading.kind == "pass_fail":
+        return CheckResult(passed, grading.maximum if passed else 0.0, grading.maximum, output)
+    lines = done.stdout.strip().splitlines()
+    try:
+        score = float(lines[-1]) if lines else 0.0
+    except ValueError:
+        return CheckResult(False, 0.0, grading.maximum, output + "\n(the last line of the output is not a score)")
+    return CheckResult(passed, min(max(score, 0.0), grading.maximum), grading.maximum, output)

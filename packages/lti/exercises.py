@@ -1,0 +1,103 @@
+"""Exercise definitions: one YAML file per exercise (``<id>.yaml``), validated against the
+``Exercise`` model (its JSON schema: ``dashboard lti exercise-schema``). Bundled examples live in
+the package's ``exercises/`` folder; an installation adds its own in ``<data_dir>/package-data/
+lti/exercises/``, where a file with the same id replaces the bundled one."""
+
+from __future__ import annotations
+
+import re
+from enum import Enum
+from pathlib import Path
+from typing import Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+EXERCISE_ID = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class PageKind(str, Enum):
+    drive = "drive"  # the camera view and the drive controls
+    code = "code"  # code-server on the exercise folder
+    desktop = "desktop"  # the VNC desktop with the exercise's tools
+
+
+class RobotSpec(Strict):
+    kind: Literal["sim", "real"] = Field("sim", description="a simulated robot (default) or a real one")
+    sharing: Literal["per_learner", "shared"] = Field(
+        "per_learner", description="each learner gets their own instance, or all share one and take turns driving")
+    name: str | None = Field(None, description="the robot to use when shared or real (a linked robot's name)")
+
+
+class CommandCheck(Strict):
+    kind: Literal["command"] = "command"
+    command: list[str] = Field(min_length=1, description="run in the learner's exercise folder, without a shell")
+    timeout_s: float = Field(60, gt=0, le=600)
+
+
+class Grading(Strict):
+    kind: Literal["pass_fail", "score_from_output"] = Field(
+        "pass_fail", description="exit status 0 scores full marks; or the last output line is the score")
+    maximum: float = Field(1.0, gt=0, description="the score the course receives as scoreMaximum")
+
+
+class Exercise(Strict):
+    id: str = Field(description="stable: part of the exercise's URL in courses")
+    title: str = Field(min_length=1, max_length=200)
+    instructions: str = ""
+    pages: list[PageKind] = Field(min_length=1, description="what the learner gets")
+    robot: RobotSpec = RobotSpec()
+    check: CommandCheck | None = None
+    grading: Grading = Grading()
+    tools: list[str] = Field(default_factory=lambda: ["terminal", "file-manager"],
+                             description="desktop tools to start (when the desktop page is named)")
+
+    @field_validator("id")
+    @classmethod
+    def _id(cls, value: str) -> str:
+        if not EXERCISE_ID.match(value):
+            raise ValueError("exercise ids are 1-64 of a-z, 0-9, '_' or '-', starting with a letter or digit")
+        return value
+
+
+class ExerciseError(ValueError):
+    pass
+
+
+def load_file(path: Path) -> Exercise:
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as exc:
+        raise ExerciseError(f"{path.name}: cannot read: {exc}") from exc
+    try:
+        exercise = Exercise.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "(top level)"
+        raise ExerciseError(f"{path.name}: {where}: {first['msg']}") from exc
+    if exercise.id != path.stem:
+        raise ExerciseError(f"{path.name}: id {exercise.id!r} must match the file name {path.stem!r}")
+    return exercise
+
+
+def load_all(*folders: Path) -> tuple[dict[str, Exercise], list[str]]:
+    """Every valid exercise (later folders win) and an error line for each invalid file."""
+    found: dict[str, Exercise] = {}
+    errors: list[str] = []
+    for folder in folders:
+        for path in sorted(folder.glob("*.yaml")) if folder.is_dir() else []:
+            try:
+                exercise = load_file(path)
+            except ExerciseError as exc:
+                errors.append(str(exc))
+                continue
+            found[exercise.id] = exercise
+    return found, errors
+
+
+def json_schema() -> dict:
+    return Exercise.model_json_schema()
