@@ -4,6 +4,7 @@ loaded is recorded with its error and skipped; the dashboard always starts."""
 
 from __future__ import annotations
 
+import ast
 import importlib
 import importlib.machinery
 import sys
@@ -115,6 +116,28 @@ def import_hooks(manifest: Manifest, candidate: Candidate) -> types.ModuleType |
     pkg_module.__spec__.submodule_search_locations = [str(candidate.folder)]
     sys.modules[name] = pkg_module
     return importlib.import_module(f"{name}.{hooks}")
+
+
+PUBLIC_MODULE = "dashboard.api"
+PROJECT_ROOTS = ("dashboard", "robot_agent", "robot_link")
+
+
+def internal_imports(folder: Path) -> list[str]:
+    """Where the package's Python files import the project other than ``dashboard.api`` (the rule
+    import-linter enforces on the bundled packages, applied to any package's folder)."""
+    found = []
+    for path in sorted(folder.rglob("*.py")):
+        try:
+            tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        except (OSError, SyntaxError, UnicodeDecodeError):
+            continue  # importing it reports the problem
+        for node in ast.walk(tree):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module else []
+            for name in names:
+                if name.split(".")[0] in PROJECT_ROOTS and name != PUBLIC_MODULE:
+                    found.append(f"{path.relative_to(folder)}:{node.lineno}: imports {name}")
+    return found
 
 
 def describe_exception(exc: BaseException) -> str:

@@ -116,6 +116,11 @@ class Registry:
         self.check_requires()
 
     def _load_hooks(self, pkg: Package, cand: loader.Candidate) -> None:
+        if cand.source != "bundled":  # bundled packages are held to it by import-linter (make test)
+            leaks = loader.internal_imports(cand.folder)
+            if leaks:
+                return pkg.fail(f"{leaks[0]}: packages import only {loader.PUBLIC_MODULE} of the dashboard"
+                                + (f" (and {len(leaks) - 1} more)" if len(leaks) > 1 else ""))
         try:
             loader.check_compatible(pkg.manifest)
             pkg.module = loader.import_hooks(pkg.manifest, cand)

@@ -126,6 +126,7 @@ REFUSED = {
     "unknown_permission": "package.toml: page 'main': permission 'camera.veiw' is not declared by any active package",
     "unknown_role": "package.toml: permission 'use': unknown role 'operater'",
     "unmet_requires": "package.toml: requires package 'no_such_package', which is not installed",
+    "leaky_import": "hooks.py:2: imports dashboard.state: packages import only dashboard.api of the dashboard",
 }
 
 
