@@ -100,7 +100,9 @@ def random_drive(m, rng: random.Random, seconds: float = 20.0, rate: float = 10.
         p = compose(centre, Pose(0.0, lateral, heading))
         log.append([t, p.x, p.y, wrap_angle(p.theta)])
         step = speed / rate * (1 + rng.uniform(-0.2, 0.2))
-        along = max(0.0, along - step) if t % 7 >= 6 else along + step
+        # Backing up stops 1 mm short of the lane's start, not on the tile seam itself: exactly
+        # on a seam, duckietown-world's answer turns on the float32 rounding of its control poses.
+        along = max(0.001, along - step) if t % 7 >= 6 else along + step
     return log
 
 

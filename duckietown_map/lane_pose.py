@@ -81,8 +81,11 @@ def project(segment: LaneSegment, x: float, y: float, yaw: float) -> LanePose:
             best = key, offset + a * arc.length + (along if outside else 0.0), lateral, frame
         offset += arc.length
     _, along, lateral, frame = best
+    # On the seam between two lanes the point belongs to the one starting there (0 <= along < length).
     if -eps < along < 0:
         along = 0.0
+    elif abs(along - segment.length) < eps:
+        along = segment.length
     return LanePose(segment, along, lateral, se2.wrap_angle(yaw - frame.theta), frame)
 
 

@@ -170,10 +170,14 @@ def test_the_start_of_every_lane_is_in_that_lane(name):
     for seg in m.lanes.segments:
         for lateral in (-0.05, 0.0, 0.05):
             p = compose(seg.start, Pose(0.0, lateral, 0.0))
-            mine = [lp for lp in lane_poses(m, p.x, p.y, seg.start.theta) if lp.segment.id == seg.id]
+            poses = lane_poses(m, p.x, p.y, seg.start.theta)
+            mine = [lp for lp in poses if lp.segment.id == seg.id]
             assert len(mine) == 1 and mine[0].valid, (seg.id, lateral)
             assert mine[0].along_lane == pytest.approx(0.0, abs=1e-12)
             assert mine[0].lateral == pytest.approx(lateral, abs=1e-12)
+            # ... and the lanes ending there have just been left (0 <= along < length).
+            ending = [lp for lp in poses if m.lanes.follows(lp.segment, seg)]
+            assert ending and all(lp.along_lane == lp.segment.length and not lp.inside for lp in ending)
 
 
 def test_before_and_after_a_lane_are_not_inside(loop):
