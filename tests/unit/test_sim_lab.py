@@ -159,7 +159,7 @@ def test_lights_are_the_labs_and_every_robot_hears_of_a_change():
         lab.add_sink(n, lambda name, data, n=n: heard.append((n, name, data["level"])))
     assert lab.lights_state() == {"level": 1.0, "changed_at": 0.0}
     state = lab.set_lights(0.4)
-    assert state["level"] == 0.4 and state["changed_at"] > 0
+    assert state["level"] == 0.4 and state["changed_at"] > 0 and lab.describe()["lights"] == state
     assert sorted(heard) == [(n, "lights", 0.4) for n in NAMES]
     lab.set_lights(0.4)  # no change, no event
     assert len(heard) == 3

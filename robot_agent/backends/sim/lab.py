@@ -174,7 +174,7 @@ class SimLab:
         return self.place({n: dict(zip(("x", "y", "yaw"), self.starts.get(n, (math.nan,) * 3))) for n in names})
 
     def describe(self) -> dict:
-        return {"map": self.world.name, "t": self.t, "at": self.stepped_at,
+        return {"map": self.world.name, "t": self.t, "at": self.stepped_at, "lights": self.lights_state(),
                 "robots": {n: {"pose": self.pose(n), "start": dict(zip(("x", "y", "yaw"), self.starts[n])),
                                "collisions": self.collisions(n)} for n in self.names}}
 
