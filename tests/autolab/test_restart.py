@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 import psutil
-from conftest import Console
+from lab_support import Console
 from helpers import wait_for
 
 
