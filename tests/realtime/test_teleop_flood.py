@@ -157,17 +157,21 @@ def test_a_drive_flood_stops_the_robot_within_a_second(stack, then):
 
 @pytest.mark.parametrize("action", ["stop", "estop", "release"])
 def test_a_driver_sending_too_fast_is_stopped_by_its_stop_within_100_ms(stack, action):
-    """Twice the allowed command rate without waiting for answers (refused beyond the limit,
-    but under the flood bound): the driver's own stop, e-stop or release still takes
-    effect within 100 ms, and no drive command sent before it moves the robot afterwards."""
+    """Bursts of drive events without waiting for answers, far over the allowed command rate
+    (refused beyond it) but under the flood bound: the driver's own stop, e-stop or release,
+    sent right behind a burst, still takes effect within 100 ms, and no drive command sent
+    before it moves the robot afterwards."""
     ada = Client(stack, "ada")
     seq = drive_until_moving(stack, ada)
-    for n in range(90):  # 60 events/s for 1.5 s: twice the 30/s that are sent on to the robot
-        ada.emit("drive", {"robot": ROBOT, "v": 0.2, "omega": 0.0, "seq": seq + n})
-        time.sleep(1 / 60)
-    assert stack.output() > 0.15
+    for burst in range(3):  # 150 events in 1 s: at most 60 of them go on to the robot
+        for _ in range(50):
+            ada.emit("drive", {"robot": ROBOT, "v": 0.2, "omega": 0.0, "seq": seq})
+            seq += 1
+        if burst < 2:
+            time.sleep(0.5)
+    assert stack.output() > 0.15  # still moving: the stop has something to stop
     sent_at = time.monotonic()
-    ada.emit(action, {"robot": ROBOT, "seq": seq + 89} if action == "stop" else {"robot": ROBOT})
+    ada.emit(action, {"robot": ROBOT, "seq": seq - 1} if action == "stop" else {"robot": ROBOT})
     waited = zero_within(stack, 1.0)
     assert waited is not None and time.monotonic() - sent_at < 0.1 + 0.02, f"{action}: zero after {waited}"
     time.sleep(0.7)  # past the deadman: nothing that was queued restarted it
