@@ -1,6 +1,8 @@
 """The public API for packages. A package imports only from here (see docs/packages.md); the
 rule is enforced by import-linter (pyproject.toml, tests/unit/test_import_rules.py)."""
 
+import json
+
 from flask_login import current_user as current_principal
 from robot_link.ratelimit import TokenBucket
 
@@ -22,7 +24,11 @@ from .web.security import allow_framing_from, cross_site_form, same_origin_only
 
 def audit(action: str, target: str = "", *, ok: bool = True, **detail) -> None:
     """Add an entry to the audit log, as the current principal, from a request or event."""
-    admin.accounts.record(current_principal, action, target, ok=ok, **detail)
+    from .auth.permissions import in_socketio_event
+
+    # a Socket.IO event authenticated by a token or an embed grant has no Flask-Login user
+    by = socket_principal() if in_socketio_event() else current_principal
+    admin.accounts.record(by, action, target, ok=ok, **detail)
 
 
 def direct_channel(namespace: str, sid: str) -> Channel | None:
@@ -61,7 +67,11 @@ def support_snapshot() -> dict:
             text = text.replace(secret, placeholder)
         return text
 
-    return {"config": config.model_dump(mode="json"), "settings_file": read_settings_file(config.settings_file),
+    def hidden(value):  # the snapshot itself carries no secret value either
+        return json.loads(redact(json.dumps(value, default=str)))
+
+    return {"config": hidden(config.model_dump(mode="json")),
+            "settings_file": hidden(read_settings_file(config.settings_file)),
             "packages": st.registry.all_described(), "redact": redact}
 
 

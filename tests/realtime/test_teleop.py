@@ -259,3 +259,16 @@ def test_override_is_dangerous_it_needs_a_recent_login(robot_app):
         assert call(late, event, {"robot": ROBOT})["error"]["code"] == "reauth_required"
     assert call(late, "grant", {"robot": ROBOT, "to": "operator"})["error"]["code"] == "reauth_required"
     assert call(driver, "join", {"robot": ROBOT})["state"]["lease"]["yours"]  # nothing changed hands
+
+
+def test_teleop_actions_are_audited_as_the_socket_principal(robot_app):
+    """A connection authenticated by a token is audited under its user, not as anonymous."""
+    from dashboard.auth import audit as audit_log
+
+    op = sio(robot_app, "operator")
+    assert call(op, "acquire", {"robot": ROBOT})["ok"]
+    assert call(op, "estop", {"robot": ROBOT})["ok"]
+    assert call(op, "clear_estop", {"robot": ROBOT})["ok"]
+    entries = audit_log.recent(robot_app.extensions["robot_dashboard"].db, 20)
+    actors = {e["action"]: e["actor"] for e in entries if e["action"].startswith("teleop_")}
+    assert actors == {"teleop_acquire": "operator", "teleop_estop": "operator", "teleop_clear_estop": "operator"}
