@@ -1,0 +1,3 @@
+id: bad-field
+title: An invalid definition (test)
+pages: [drive, teleport]
