@@ -31,10 +31,24 @@ def dashboard_cli(server: LiveServer, *args: str) -> subprocess.CompletedProcess
 class Lti:
     def __init__(self, server: LiveServer, platform: Platform):
         self.server, self.platform = server, platform
+        self.baseline: set[str] = set()
 
-    def accounts(self) -> list[str]:
+    def reset(self) -> None:
+        """Between tests (one server and platform per module, for time): the platform's test
+        switches off, its records empty, and the accounts that exist now are the baseline."""
+        p = self.platform
+        p.overrides, p.sign_key = {}, None
+        p.scores.clear()
+        p.deep_link_responses.clear()
+        self.baseline = set(self.all_accounts())
+
+    def all_accounts(self) -> list[str]:
         with sqlite3.connect(self.server.data_dir / "dashboard.db") as conn:
             return [r[0] for r in conn.execute("SELECT name FROM users WHERE name LIKE 'lti-%'")]
+
+    def accounts(self) -> list[str]:
+        """Learner accounts made during this test."""
+        return sorted(set(self.all_accounts()) - self.baseline)
 
     def start_login(self, **kw) -> requests.Response:
         """A browser without cookies: the course's link to the tool's login initiation."""
@@ -56,10 +70,10 @@ class Lti:
                              headers={"Origin": self.platform.url, "Sec-Fetch-Site": "cross-site"})
 
 
-@pytest.fixture
-def lti(tmp_path):
+@pytest.fixture(scope="module")
+def lti_world(tmp_path_factory):
     platform = Platform()
-    data_dir = tmp_path / "dashboard"
+    data_dir = tmp_path_factory.mktemp("lti") / "dashboard"
     shutil.copytree(EXERCISES, data_dir / "package-data" / "lti" / "exercises")
     server = LiveServer(data_dir)
     try:
@@ -75,3 +89,9 @@ def lti(tmp_path):
     finally:
         server.stop()
         platform.stop()
+
+
+@pytest.fixture
+def lti(lti_world):
+    lti_world.reset()
+    return lti_world

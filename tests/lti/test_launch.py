@@ -118,7 +118,7 @@ def test_an_expired_launch_is_refused(lti):
 
 
 def test_a_replayed_launch_is_refused(lti):
-    fields = lti.authenticate(lti.start_login(user="alice"))
+    fields = lti.authenticate(lti.start_login(user="ivan"))
     assert lti.launch(fields).status_code == 200
     accounts = lti.accounts()
     replay = lti.launch(fields)
