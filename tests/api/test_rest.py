@@ -1,5 +1,7 @@
 """REST conventions: JSON errors, bad input, OpenAPI completeness, health, headers."""
 
+import re
+
 import pytest
 from helpers import PASSWORD
 from openapi_spec_validator import validate
@@ -83,9 +85,7 @@ def test_openapi_documents_every_api_route_and_is_valid(app):
     for rule in app.url_map.iter_rules():
         if not (rule.rule.startswith("/api/") or rule.rule == "/healthz"):
             continue
-        path = rule.rule
-        for name in rule.arguments:
-            path = path.replace(f"<{name}>", "{" + name + "}")
+        path = re.sub(r"<(?:[^:<>]+:)?(\w+)>", r"{\1}", rule.rule)  # <int:job_id> too
         for method in rule.methods - {"HEAD", "OPTIONS"}:
             if (path, method.lower()) not in documented:
                 missing.append((method, rule.rule))
