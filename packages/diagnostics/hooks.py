@@ -10,7 +10,7 @@ from typing import Any
 from flask import Response, url_for
 from pydantic import BaseModel, Field
 
-from dashboard.api import ApiBlueprint, ApiError, Migration, audit, current_principal, hookimpl, not_found, \
+from dashboard.api import ApiBlueprint, Conflict, DomainError, Migration, Unavailable, audit, current_principal, hookimpl, not_found, \
     server_health, support_snapshot
 
 from . import bundle
@@ -98,7 +98,7 @@ def _link(package, name: str):
     if link is None:
         raise not_found(f"robot {name!r}")
     if not link.online:
-        raise ApiError(503, "robot_offline", f"robot {name!r} is offline")
+        raise Unavailable(f"robot {name!r} is offline", code="robot_offline")
     return link
 
 
@@ -159,12 +159,12 @@ def create_api(package, monitor: Monitor) -> ApiBlueprint:
     def ros_echo(query: EchoQuery):
         link = _link(package, query.robot)
         if "ros_echo" not in link.description.get("capabilities", []):
-            raise ApiError(409, "not_supported", f"robot {query.robot!r} has no ROS backend")
+            raise Conflict(f"robot {query.robot!r} has no ROS backend", code="not_supported")
         try:
             return link.call("ros.echo", {"topic": query.topic, "seconds": query.seconds,
                                           "max_samples": query.max_samples}, timeout=query.seconds + 5)
         except Exception as exc:
-            raise ApiError(400, "echo_failed", str(exc)) from exc
+            raise DomainError(str(exc), code="echo_failed") from exc
 
     @api.get("/bundle", permission=package.permission("bundle"),
              summary="A support bundle (zip): versions, packages, recent logs, settings without secrets, checks")
