@@ -45,7 +45,7 @@ def main():
     port = free_port()
     procs = []
     try:
-        procs.append(subprocess.Popen([str(BIN / "robot-agent"), "--backend", "ros", "--robot", ROBOT, "--listen",
+        procs.append(subprocess.Popen([str(BIN / "robot-agent"), "--backend", "ros", "--ros-profile", "generic", "--robot", ROBOT, "--listen",
                                        f"unix:{work}/a.sock", "--token-file", str(work / "a.token"),
                                        "--log-level", "warning"], start_new_session=True))
         for _ in range(100):
@@ -105,8 +105,8 @@ def main():
         # tick is published at the next tick, 20 ms later), so the measured commands slow down
         # by 1 mm/s each, which the agent applies at once; 20 warm-up commands reach the start speed.
         start_v = 0.35
-        for _ in range(20):
-            client.call("drive", {"robot": ROBOT, "v": start_v, "omega": 0.0, "seq": -1}, namespace="/teleop")
+        for w in range(20):  # seq rises: the dashboard drops a command not newer than one it sent
+            client.call("drive", {"robot": ROBOT, "v": start_v, "omega": 0.0, "seq": w - 20}, namespace="/teleop")
             time.sleep(0.05)
         for i in range(N):
             v = round(start_v - (i + 1) * 0.001, 4)

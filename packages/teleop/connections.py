@@ -29,7 +29,7 @@ class Connection:
         self.sid = sid
         self.commands = TokenBucket(command_rate, command_rate, clock)  # one second's worth at once
         self.inputs = TokenBucket(input_rate, 2 * input_rate, clock)
-        self.newest = 0  # the highest seq sent, or the barrier a stop set
+        self.newest: int | None = None  # the highest seq sent, or the barrier a stop set
         self.closed = False
 
 
@@ -68,7 +68,7 @@ class Connections:
         longer drives (checked here, after any stop that overtook it); its link sequence number,
         or None if not sent."""
         with self._robot_lock(robot):
-            if conn.closed or seq <= conn.newest or not still_driver():
+            if conn.closed or (conn.newest is not None and seq <= conn.newest) or not still_driver():
                 return None
             conn.newest = seq
             return send()
@@ -79,6 +79,7 @@ class Connections:
         newest it sent) is sent, and with ``close`` none at all."""
         with self._robot_lock(robot):
             if conn is not None:
-                conn.newest = max(conn.newest, seq or 0)
+                known = [n for n in (conn.newest, seq) if n is not None]
+                conn.newest = max(known) if known else None
                 conn.closed = conn.closed or close
             send()
