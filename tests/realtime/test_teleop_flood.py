@@ -155,11 +155,11 @@ def test_a_drive_flood_stops_the_robot_within_a_second(stack, then):
     bob.close()
 
 
-@pytest.mark.parametrize("action", ["stop", "estop", "release"])
+@pytest.mark.parametrize("action", ["stop", "estop", "release", "disconnect"])
 def test_a_driver_sending_too_fast_is_stopped_by_its_stop_within_100_ms(stack, action):
     """Bursts of drive events without waiting for answers, far over the allowed command rate
     (refused beyond it) but under the flood bound: the driver's own stop, e-stop or release,
-    sent right behind a burst, still takes effect within 100 ms, and no drive command sent
+    sent right behind a burst, or its connection closing, still takes effect within 100 ms, and no drive command sent
     before it moves the robot afterwards."""
     ada = Client(stack, "ada")
     seq = drive_until_moving(stack, ada)
@@ -171,11 +171,17 @@ def test_a_driver_sending_too_fast_is_stopped_by_its_stop_within_100_ms(stack, a
             time.sleep(0.5)
     assert stack.output() > 0.15  # still moving: the stop has something to stop
     sent_at = time.monotonic()
-    ada.emit(action, {"robot": ROBOT, "seq": seq - 1} if action == "stop" else {"robot": ROBOT})
+    if action == "disconnect":
+        ada.ws.close()
+    else:
+        ada.emit(action, {"robot": ROBOT, "seq": seq - 1} if action == "stop" else {"robot": ROBOT})
     waited = zero_within(stack, 1.0)
     assert waited is not None and time.monotonic() - sent_at < 0.1 + 0.02, f"{action}: zero after {waited}"
     time.sleep(0.7)  # past the deadman: nothing that was queued restarted it
     assert stack.output() == 0.0
+    if action == "disconnect":
+        ada.close()
+        return
     codes = {r.get("error", {}).get("code") for r in ada.replies.values()}
     assert "rate_limited" in codes and "flooding" not in codes
     if action == "estop":
