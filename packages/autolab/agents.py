@@ -39,6 +39,7 @@ class AgentSpec(BaseModel):
     image: str | None = Field(None, min_length=1, max_length=256)
     command: list[str] | None = Field(None, min_length=1)
     env: dict[str, str] = Field(default_factory=dict)
+    mounts: list[str] = Field(default_factory=list, description="docker: host:container[:ro|rw] (the lab file only)")
     source: Literal["lab", "database"] = "database"
 
     @field_validator("env")
@@ -51,17 +52,27 @@ class AgentSpec(BaseModel):
                 raise ValueError(f"{key} is set by the console")
         return env
 
+    @field_validator("mounts")
+    @classmethod
+    def _mount_syntax(cls, mounts: list[str]):
+        for mount in mounts:
+            parts = mount.split(":")
+            if len(parts) not in (2, 3) or not all(p.startswith("/") for p in parts[:2]) or \
+                    (len(parts) == 3 and parts[2] not in ("ro", "rw")):
+                raise ValueError(f"{mount!r}: give /host/path:/container/path[:ro|rw]")
+        return mounts
+
     @model_validator(mode="after")
     def _one_way_to_run(self):
-        if self.kind == "docker" and (self.image is None or self.command is not None):
-            raise ValueError("a docker agent has an image and no command")
-        if self.kind == "command" and (self.command is None or self.image is not None):
-            raise ValueError("a command agent has a command and no image")
+        if self.kind == "docker" and self.image is None:
+            raise ValueError("a docker agent needs an image (and may give the container's command)")
+        if self.kind == "command" and (self.command is None or self.image is not None or self.mounts):
+            raise ValueError("a command agent has a command, and no image or mounts")
         return self
 
     def public(self) -> dict:
         return {"id": self.name, "kind": self.kind, "image": self.image, "command": self.command,
-                "env": sorted(self.env), "source": self.source}
+                "env": sorted(self.env), "mounts": self.mounts, "source": self.source}
 
 
 def parse_env(pairs: list[str]) -> dict[str, str]:
@@ -167,9 +178,14 @@ class RunningContainer(Running):
             self.client.images.get(spec.image)
         except docker.errors.ImageNotFound:
             raise AgentUnusable(f"the image {spec.image!r} is not on this machine (nothing is pulled)") from None
+        volumes = {str(fifos): {"bind": str(self.INSIDE), "mode": "rw"}}
+        for mount in spec.mounts:
+            host, inside, *mode = mount.split(":")
+            volumes[host] = {"bind": inside, "mode": mode[0] if mode else "ro"}
         self.container = self.client.containers.run(
-            spec.image, detach=True, network_mode="none", environment={**spec.env, **fifo_env(fifos, robot, self.INSIDE)},
-            volumes={str(fifos): {"bind": str(self.INSIDE), "mode": "rw"}}, user=f"{os.getuid()}:{os.getgid()}",
+            spec.image, spec.command, detach=True, network_mode="none",
+            environment={**spec.env, **fifo_env(fifos, robot, self.INSIDE)}, volumes=volumes,
+            user=f"{os.getuid()}:{os.getgid()}",
             mem_limit=f"{settings.docker_memory_mb}m", nano_cpus=int(settings.docker_cpus * 1e9), pids_limit=256,
             labels={"robot-dashboard.autolab": label})
         self._done = threading.Event()

@@ -38,6 +38,7 @@ class AgentInfo(BaseModel):
     image: str | None
     command: list[str] | None
     env: list[str] = Field(description="names of the variables set (never their values)")
+    mounts: list[str] = Field(description="docker: host folders mounted in the container")
     source: str = Field(description="lab (the lab file) or database (dashboard autolab agents add)")
 
 

@@ -28,15 +28,16 @@ def agents():
 @click.argument("command", nargs=-1, type=click.UNPROCESSED)
 @click.pass_obj
 def agents_add(package, name, image, env_pairs, command):
-    """Declare agent NAME: `--image IMAGE`, or `-- COMMAND [ARGS...]` (run with the AIDO FIFO
-    variables AIDONODE_DATA_IN and AIDONODE_DATA_OUT set)."""
+    """Declare agent NAME: `--image IMAGE [-- ARGS...]` (a Docker image on this machine, and the
+    container's command), or `-- COMMAND [ARGS...]` (run with the AIDO FIFO variables
+    AIDONODE_DATA_IN and AIDONODE_DATA_OUT set)."""
     from .hooks import consoles
 
     try:
         spec = consoles[package.id].add_agent(name, image, list(command) or None, parse_env(list(env_pairs)), "cli")
     except ValueError as exc:  # AgentError; the app imported this package afresh, so not by class
         raise click.ClickException(str(exc)) from exc
-    what = spec.image if spec.kind == "docker" else " ".join(spec.command)
+    what = " ".join([spec.image] * (spec.kind == "docker") + (spec.command or []))
     click.echo(f"added agent {spec.name} ({spec.kind}: {what})")
 
 
@@ -55,7 +56,7 @@ def agents_list(package, as_json):
         click.echo(json.dumps(found))
         return
     for a in found:
-        what = a["image"] if a["kind"] == "docker" else " ".join(a["command"])
+        what = " ".join([a["image"]] * (a["kind"] == "docker") + (a["command"] or []))
         click.echo(f"{a['id']:24} {a['kind']:8} {a['source']:9} {what}")
 
 

@@ -66,8 +66,8 @@ class Console:
         return dict(sorted(found.items()))
 
     def add_agent(self, name: str, image: str | None, command: list[str] | None, env: dict[str, str], by: str) -> AgentSpec:
-        if bool(image) == bool(command):
-            raise AgentError("give either --image IMAGE or -- COMMAND [ARGS...]")
+        if not image and not command:
+            raise AgentError("give --image IMAGE [-- ARGS...] or -- COMMAND [ARGS...]")
         spec = make_spec(name=name, kind="docker" if image else "command", image=image, command=command or None, env=env)
         if name in self.agents():
             raise AgentError(f"an agent {name!r} is already declared")

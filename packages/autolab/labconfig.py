@@ -11,6 +11,8 @@ command = ["/opt/agents/baseline/.venv/bin/python", "agent.py"]
 env = { LOG_LEVEL = "info" }
 [agents.submission-42]
 image = "learner/lf-agent:42"
+command = ["python3", "solution.py"]     # optional: the container's command
+mounts = ["/srv/lab/models:/models:ro"]  # optional, the lab file only
 ```
 """
 
@@ -35,6 +37,7 @@ class AgentEntry(BaseModel):
     image: str | None = None
     command: list[str] | None = None
     env: dict[str, str] = Field(default_factory=dict)
+    mounts: list[str] = Field(default_factory=list)
 
 
 class LabFile(BaseModel):
@@ -69,7 +72,7 @@ class LabConfig:
             kind = "docker" if entry.image is not None else "command"
             try:
                 found[name] = make_spec(name=name, kind=kind, image=entry.image, command=entry.command,
-                                        env=entry.env, source="lab")
+                                        env=entry.env, mounts=entry.mounts, source="lab")
             except AgentError as exc:
                 raise LabConfigError(f"{self.path}: agents.{name}: {exc}") from exc
         return found

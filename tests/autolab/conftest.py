@@ -28,3 +28,20 @@ def console(sim_lab, tmp_path_factory):
     yield started
     started.stop()
 
+
+
+def _ide_fixtures():
+    """The IDE tests' loopback-only Docker engine fixture (tests/ide/conftest.py), reused."""
+    import importlib.util
+    import sys
+
+    from helpers import ROOT
+
+    sys.path.insert(0, str(ROOT / "tests" / "ide"))  # its own helpers (ide_support)
+    spec = importlib.util.spec_from_file_location("ide_conftest", ROOT / "tests" / "ide" / "conftest.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+docker_engine = _ide_fixtures().docker_engine

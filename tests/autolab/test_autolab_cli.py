@@ -23,17 +23,16 @@ def test_agents_are_added_and_listed(tmp_path):
     listed = json.loads(dashboard("agents", "list", "--json", data_dir=tmp_path).stdout)
     assert listed == [
         {"id": "baseline", "kind": "command", "image": None, "command": ["python3", "agent.py", "--data-dir", "kept"],
-         "env": ["LOG", "X"], "source": "database"},
+         "env": ["LOG", "X"], "mounts": [], "source": "database"},
         {"id": "submission-7", "kind": "docker", "image": "learner/lf:7", "command": None, "env": [],
-         "source": "database"}]
+         "mounts": [], "source": "database"}]
     text = dashboard("agents", "list", data_dir=tmp_path).stdout
     assert "baseline" in text and "learner/lf:7" in text
 
 
 def test_bad_declarations_are_refused_with_the_reason(tmp_path):
     cases = [
-        (("agents", "add", "x"), "give either --image IMAGE or -- COMMAND"),
-        (("agents", "add", "both", "--image", "i", "--", "cmd"), "give either --image IMAGE or -- COMMAND"),
+        (("agents", "add", "x"), "give --image IMAGE [-- ARGS...] or -- COMMAND [ARGS...]"),
         (("agents", "add", "Bad Name", "--", "cmd"), "name: String should match pattern"),
         (("agents", "add", "envy", "--env", "NOEQUALS", "--", "cmd"), "--env 'NOEQUALS': give KEY=VALUE"),
         (("agents", "add", "sneaky", "--env", "AIDONODE_DATA_IN=/etc/passwd", "--", "cmd"), "set by the console"),

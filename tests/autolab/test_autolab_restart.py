@@ -18,8 +18,8 @@ def test_a_job_interrupted_by_sigkill_is_a_host_error_and_keeps_its_episodes(sim
     link = sim_lab.link("duckiebot")
     try:
         job = console.submit("lab-short", "forward", repetitions=3)
-        assert wait_for(lambda: any(e["index"] == 2 for e in console.job(job["id"])["episodes"]), 60), \
-            console.job(job["id"])
+        assert wait_for(lambda: any(s["step"] == "start" and s["episode"] == 2
+                                    for s in console.job(job["id"])["steps"]), 60), console.job(job["id"])
         assert wait_for(lambda: abs(link.latest["telemetry"].payload["velocity"]["v"]) > 0.05, 20), \
             console.job(job["id"])
         agents = [p for p in psutil.Process(console.server.proc.pid).children(recursive=True)]
