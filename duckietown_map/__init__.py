@@ -19,15 +19,18 @@ from .gd1 import (
 )
 from .lane_pose import LanePose, lane_pose, lane_poses, project
 from .lanes import Arc, LaneGraph, LaneSegment, tile_lanes
-from .metrics import METRIC_KEYS, EpisodeMetrics, PoseLogError, episode_metrics, leaves_road_at, metric_series
+from .metrics import (
+    METRIC_KEYS, METRIC_UNITS, EpisodeMetrics, MetricSeries, PoseLogError, episode_metrics, leaves_road_at,
+    metric_series,
+)
 from .ranking import Ranked, Score, aido_lf_scores, compare, median_scores, rank
 from .se2 import Pose
 
 __all__ = [
     "Arc", "DRIVABLE_KINDS", "Deviation", "DeviationError", "DuckietownMap", "EpisodeMetrics",
     "LANE_CENTER_OFFSET", "LANE_WIDTH", "LaneGraph", "LanePose", "LaneProfile", "LaneSegment",
-    "METRIC_KEYS", "MapError", "Pose", "PoseLogError", "Ranked", "Score", "Tile", "aido_lf_scores",
-    "compare", "episode_metrics", "lane_pose", "lane_poses", "lane_profile", "leaves_road_at",
-    "load_map", "median_scores", "metric_series", "mpd_mod", "parse_map", "project", "rank",
-    "right_lane_pose", "tile_lanes",
+    "METRIC_KEYS", "METRIC_UNITS", "MapError", "MetricSeries", "Pose", "PoseLogError", "Ranked",
+    "Score", "Tile", "aido_lf_scores", "compare", "episode_metrics", "lane_pose", "lane_poses",
+    "lane_profile", "leaves_road_at", "load_map", "median_scores", "metric_series", "mpd_mod",
+    "parse_map", "project", "rank", "right_lane_pose", "tile_lanes",
 ]

@@ -18,7 +18,7 @@ from .lane_pose import LanePose, lane_poses
 
 METRIC_KEYS = ("survival_time", "driven_any", "driven_lanedir", "driven_lanedir_consec",
                "deviation-center-line", "deviation-heading", "in-drivable-lane")
-UNITS = {"survival_time": "s", "driven_any": "m", "driven_lanedir": "m", "driven_lanedir_consec": "m",
+METRIC_UNITS = {"survival_time": "s", "driven_any": "m", "driven_lanedir": "m", "driven_lanedir_consec": "m",
          "deviation-center-line": "m*s", "deviation-heading": "rad*s", "in-drivable-lane": "s"}
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from duckietown_map import (
-    DeviationError, PoseLogError, Score, aido_lf_scores, compare, episode_metrics, leaves_road_at, load_map,
+    METRIC_KEYS, METRIC_UNITS, DeviationError, PoseLogError, Score, aido_lf_scores, compare, episode_metrics, leaves_road_at, load_map,
     median_scores, metric_series, mpd_mod, rank,
 )
 from duckietown_map.se2 import Pose, compose
@@ -87,6 +87,7 @@ def test_constant_5cm_offset(loop, offset):
     assert mt.driven_lanedir_consec == pytest.approx(0.8)
     assert mt.in_drivable_lane == 0.0
     assert mt.as_dict()["deviation-center-line"] == pytest.approx(0.2)
+    assert list(mt.as_dict()) == list(METRIC_KEYS) and set(METRIC_UNITS) == set(METRIC_KEYS)
 
 
 def test_full_loop(loop):
