@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import weakref
 from pathlib import Path
 
 from dashboard.api import hookimpl
@@ -10,7 +11,7 @@ from .store import MIGRATIONS
 from .tool import Tool
 
 HERE = Path(__file__).resolve().parent
-tools: dict[str, Tool] = {}
+tools: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # Package -> its Tool (one per app)
 
 
 @hookimpl
@@ -19,9 +20,9 @@ def dashboard_migrations(package):
 
 
 def tool_of(package) -> Tool:
-    if package.id not in tools:
-        tools[package.id] = Tool(package.db, package.data_dir, HERE / "exercises")
-    return tools[package.id]
+    if package not in tools:
+        tools[package] = Tool(package.db, package.data_dir, HERE / "exercises")
+    return tools[package]
 
 
 @hookimpl
@@ -54,4 +55,4 @@ def dashboard_cli_commands(package):
 
 @hookimpl
 def dashboard_shutdown(package):
-    tools.pop(package.id, None)
+    tools.pop(package, None)
