@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, Field
@@ -189,8 +190,6 @@ def create_blueprint(console) -> ApiBlueprint:
         episode = console.store.episode(job_id, index)
         if episode is None:
             raise not_found(f"episode {index} of job {job_id}")
-        from pathlib import Path
-
         path = Path(episode["folder"]) / "trajectory.json"
         if not path.exists():
             raise ApiError(409, "no_trajectory", f"episode {index} of job {job_id} has no trajectory (yet)")

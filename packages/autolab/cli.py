@@ -94,3 +94,35 @@ def experiments_check(package, path):
 def experiments_schema(package):
     """Print the JSON schema of definition files."""
     click.echo(json.dumps(json_schema(), indent=2))
+
+
+@autolab.command("evaluate")
+@click.option("--server", required=True, help="The challenges server's URL")
+@click.option("--token-file", required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="File with this evaluator's token for the challenges server")
+@click.option("--dashboard", "dashboard_url", default="http://127.0.0.1:8000", show_default=True,
+              help="The dashboard that serves this lab")
+@click.option("--dashboard-token-file", required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="File with an API token of an operator of that dashboard")
+@click.option("--name", default="autolab", show_default=True, help="This evaluator's name for the server")
+@click.option("--once", is_flag=True, help="Take at most one job, then stop")
+@click.option("--poll", default=10.0, show_default=True, help="Seconds between asking for work")
+@click.pass_obj
+def evaluate(package, server, token_file, dashboard_url, dashboard_token_file, name, once, poll):
+    """Take jobs from a challenges server, run them in this lab, report the results."""
+    import time
+
+    from .evaluator import Endpoint, Evaluator
+
+    challenges = Endpoint(server, {"X-Messaging-Token": token_file.read_text().strip()})
+    lab = Endpoint(dashboard_url, {"Authorization": f"Bearer {dashboard_token_file.read_text().strip()}"})
+    evaluator = Evaluator(challenges, lab, name, log=click.echo)
+    while True:
+        taken = evaluator.take()
+        if taken is not None:
+            evaluator.run(taken)
+        elif once:
+            click.echo("no job to take")
+        if once:
+            return
+        time.sleep(poll)

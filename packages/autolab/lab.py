@@ -32,7 +32,8 @@ class PoseSample:
     yaw: float
 
 
-def _latest(link, stream: str):
+def latest_value(link, stream: str):
+    """The newest value of a stream (the link client offers it as a dict or, newer, a method)."""
     latest = link.latest
     return latest(stream) if callable(latest) else latest.get(stream)
 
@@ -142,7 +143,7 @@ class Lab:
 
     def lights(self, link) -> float | None:
         """The room's light level as the robot reports it (1 = normal room light)."""
-        telemetry = _latest(link, TELEMETRY)
+        telemetry = latest_value(link, TELEMETRY)
         payload = telemetry.payload if telemetry is not None and isinstance(telemetry.payload, dict) else {}
         for key in ("lights", "illumination"):
             value = payload.get(key)
@@ -153,7 +154,7 @@ class Lab:
         return None
 
     def chips(self, link) -> dict:
-        telemetry = _latest(link, TELEMETRY)
+        telemetry = latest_value(link, TELEMETRY)
         payload = telemetry.payload if telemetry is not None and isinstance(telemetry.payload, dict) else {}
         velocity = payload.get("velocity") or {}
         battery = (payload.get("battery") or {}).get("percentage")

@@ -18,7 +18,7 @@ from . import agents as agent_runner
 from .agents import AgentSpec, AgentUnusable
 from .definitions import Experiment, Role
 from .jobs import ABORTED, ERROR, FAILED, HOST_ERROR, SUCCESS, TIMEOUT, Jobs
-from .lab import CAMERA, TELEMETRY, HostError, Lab, _latest
+from .lab import CAMERA, TELEMETRY, HostError, Lab, latest_value
 from .recorder import Recorder, aido_commands, read_envelopes
 
 log = logging.getLogger("dashboard.pkg.autolab")
@@ -158,7 +158,7 @@ class Runner:
             fps = (link.rate(CAMERA) or (0.0, 0.0))[0]
             age = link.age(CAMERA)
             latency = link.latency_ms()
-            telemetry = _latest(link, TELEMETRY)
+            telemetry = latest_value(link, TELEMETRY)
             battery = ((telemetry.payload if telemetry is not None and isinstance(telemetry.payload, dict) else {})
                        .get("battery") or {}).get("percentage")
             report.update(camera_fps=round(fps, 2), camera_age_s=None if age is None else round(age, 3),

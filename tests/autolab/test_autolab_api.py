@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import requests
 from helpers import wait_for
 
 
@@ -25,7 +26,7 @@ def test_lists_experiments_agents_and_the_schema(console):
     assert agents["forward"]["kind"] == "command" and agents["forward"]["source"] == "lab"
     schema = console.api("GET", "/experiments/schema", role="viewer").json()
     assert {"id", "map", "robots", "duration_s"} <= set(schema["required"])
-    openapi = console.server and __import__("requests").get(console.url + "/api/openapi.json", timeout=10).json()
+    openapi = requests.get(console.url + "/api/openapi.json", timeout=10).json()
     for path in ("/api/autolab/jobs", "/api/autolab/jobs/{job_id}/abort", "/api/autolab/lab",
                  "/api/autolab/jobs/{job_id}/episodes/{index}/trajectory"):
         assert path in openapi["paths"], path
