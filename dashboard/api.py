@@ -6,6 +6,8 @@ import json
 from flask_login import current_user as current_principal
 from robot_link.ratelimit import TokenBucket
 
+import duckietown_map as maps
+
 from . import __version__, admin
 from .auth.permissions import AccessDenied, check, public, require, require_dynamic
 from .cms.hookspecs import hookimpl
@@ -138,5 +140,5 @@ __all__ = [
     "PackageNamespace", "RateLimited", "Robot", "TokenBucket", "Unavailable", "__version__", "admin", "allow_framing_from", "audit",
     "check", "client_socket", "cross_site_form", "current_principal", "direct_channel", "external_account", "external_credential", "external_url", "hookimpl", "not_found", "public",
     "realtime_connections", "require", "require_dynamic", "same_origin_only", "served_directly", "server_health",
-    "socket_error", "socket_principal", "still_valid", "support_snapshot",
+    "socket_error", "socket_principal", "still_valid", "support_snapshot", "maps",
 ]

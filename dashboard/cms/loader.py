@@ -119,7 +119,7 @@ def import_hooks(manifest: Manifest, candidate: Candidate) -> types.ModuleType |
 
 
 PUBLIC_MODULE = "dashboard.api"
-PROJECT_ROOTS = ("dashboard", "robot_agent", "robot_link")
+PROJECT_ROOTS = ("dashboard", "robot_agent", "robot_link", "duckietown_map")
 
 
 def internal_imports(folder: Path) -> list[str]:
