@@ -70,9 +70,7 @@ class Lti:
                              headers={"Origin": self.platform.url, "Sec-Fetch-Site": "cross-site"})
 
 
-@pytest.fixture(scope="module")
-def lti_world(tmp_path_factory):
-    platform = Platform()
+def start_world(tmp_path_factory, platform: Platform):
     data_dir = tmp_path_factory.mktemp("lti") / "dashboard"
     shutil.copytree(EXERCISES, data_dir / "package-data" / "lti" / "exercises")
     server = LiveServer(data_dir)
@@ -82,13 +80,24 @@ def lti_world(tmp_path_factory):
                              "--auth-token-url", f"{platform.url}/token", "--jwks-url", f"{platform.url}/jwks.json")
         assert done.returncode == 0, done.stderr
         urls = dict(line.split("=", 1) for line in done.stdout.splitlines())
+        assert urls == {"login_url": f"{server.url}/lti/login", "launch_url": f"{server.url}/lti/launch",
+                        "jwks_url": f"{server.url}/lti/jwks.json"}
         assert list(urls) == ["login_url", "launch_url", "jwks_url"]
         platform.tool_login_url, platform.tool_launch_url, platform.tool_jwks_url = (
             urls["login_url"], urls["launch_url"], urls["jwks_url"])
-        yield Lti(server, platform)
-    finally:
+    except BaseException:
         server.stop()
         platform.stop()
+        raise
+    return Lti(server, platform)
+
+
+@pytest.fixture(scope="module")
+def lti_world(tmp_path_factory):
+    world = start_world(tmp_path_factory, Platform())
+    yield world
+    world.server.stop()
+    world.platform.stop()
 
 
 @pytest.fixture

@@ -26,9 +26,9 @@ SCORE_SCOPE = "https://purl.imsglobal.org/spec/lti-ags/scope/score"
 
 
 class Platform:
-    def __init__(self, client_id: str = "tool-1", deployment_id: str = "dep-1"):
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
+    def __init__(self, client_id: str = "tool-1", deployment_id: str = "dep-1", hostname: str = "127.0.0.1"):
+        self.port = free_port()  # it listens on 127.0.0.1; "localhost" names another site for a browser
+        self.url = f"http://{hostname}:{self.port}"
         self.client_id, self.deployment_id = client_id, deployment_id
         self.key = rsa.generate_private_key(public_exponent=65537, key_size=2048)
         self.kid = "platform-key-1"
