@@ -10,6 +10,7 @@ from .agents import AgentError, AgentSpec, make_spec
 from .definitions import BUNDLED_DIR, DefinitionsInvalid, Experiment, load_all
 from .jobs import JobError, Jobs
 from .lab import Lab
+from .metrics_service import JobMetrics
 from .labconfig import LabConfig, LabConfigError
 from .store import Store
 from .workflow import Runner
@@ -24,6 +25,7 @@ class Console:
         self.lab_config = LabConfig(package.data_dir / "lab.toml")
         self.lab = Lab(lambda: package.robots.links if package.robots else [])
         self.jobs = Jobs(self.store, self.experiments, self.agents)
+        self.metrics = JobMetrics(self.store, package.data_dir / "jobs", self.lab.map)
         self.runner: Runner | None = None
         self._lock_handle = None
         self._cache: tuple[tuple, dict] | None = None

@@ -62,6 +62,9 @@ def dashboard_setup(package):
                     console.start_runner(_exclusive(package))
 
     package.add_blueprint(api)
+    from .results_api import create_results_blueprint
+
+    package.add_blueprint(create_results_blueprint(console))
 
 
 def _exclusive(package):
@@ -79,12 +82,17 @@ def _exclusive(package):
 def dashboard_page_context(package, page):
     from flask import url_for
 
+    from werkzeug.routing import BuildError
+
     console = consoles[package.id]
+    try:  # the clicked robot's camera comes from the camera package, when it is active
+        mjpeg = url_for("camera.mjpeg", robot="ROBOT", camera="CAMERA")
+    except BuildError:
+        mjpeg = None
     return {"settings": package.settings, "experiments_error": console.experiments_error(),
             "urls": {"lab": url_for("autolab.lab_view"), "experiments": url_for("autolab.list_experiments"),
                      "agents": url_for("autolab.list_agents"), "jobs": url_for("autolab.list_jobs"),
-                     "estop": url_for("autolab.estop_all"),
-                     "mjpeg": url_for("camera.mjpeg", robot="ROBOT", camera="CAMERA")}}
+                     "estop": url_for("autolab.estop_all"), "mjpeg": mjpeg}}
 
 
 @hookimpl

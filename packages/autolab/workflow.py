@@ -19,6 +19,7 @@ from .agents import AgentSpec, AgentUnusable
 from .definitions import Experiment, Role
 from .jobs import ABORTED, ERROR, FAILED, HOST_ERROR, SUCCESS, TIMEOUT, Jobs
 from .lab import CAMERA, TELEMETRY, HostError, Lab, latest_value
+from .metrics_service import MAP_FILE
 from .recorder import Recorder, aido_commands, read_envelopes
 
 log = logging.getLogger("dashboard.pkg.autolab")
@@ -96,6 +97,9 @@ class Runner:
                            detail={slot: link.name for slot, link in assignment.items()})
             folder = self.data_dir / "jobs" / str(job_id)
             folder.mkdir(parents=True, exist_ok=True)
+            lab_map = self.lab.map()
+            if lab_map is not None:  # the metrics are computed on the map the job ran on
+                (folder / MAP_FILE).write_text(json.dumps(lab_map.describe()))
             self.compliance(job_id, experiment, assignment, folder)
             self.environment(job_id, experiment, assignment, folder)
             outcomes = []
