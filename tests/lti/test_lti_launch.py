@@ -1,4 +1,4 @@
-"""LTI 1.3 launches against a real platform of ours (tests/lti/platform_server.py) and a real
+"""LTI 1.3 launches against a real platform of ours (tests/lti/lti_platform.py) and a real
 dashboard process: what succeeds, what is refused (with a page that says why, and no account),
 and grades that reach the platform by AGS."""
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 import shutil
 
 import pytest
-from conftest import start_world
-from platform_server import Platform
+from lti_platform import Platform
+from lti_support import start_world
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

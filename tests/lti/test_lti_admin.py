@@ -1,0 +1,99 @@
+"""Registering platforms (the admin page, REST, the command line) and exercise definitions."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+from helpers import ROOT, cli
+
+sys.path.insert(0, str(ROOT / "packages"))
+from lti.exercises import ExerciseError, json_schema, load_all, load_file  # noqa: E402
+
+EXERCISES = ROOT / "tests" / "data" / "lti" / "exercises"
+PLATFORM = {"issuer": "https://moodle.example.org", "client_id": "abc", "deployment_ids": ["1"],
+            "auth_login_url": "https://moodle.example.org/mod/lti/auth.php",
+            "auth_token_url": "https://moodle.example.org/mod/lti/token.php",
+            "jwks_url": "https://moodle.example.org/mod/lti/certs.php"}
+
+
+@pytest.fixture
+def lti_app(make_app, accounts_for):
+    app = make_app()
+    return app, accounts_for(app)
+
+
+def _bearer(token: str) -> dict:
+    return {"Authorization": f"Bearer {token}"}
+
+
+def test_the_admin_page_shows_the_tools_urls_and_is_for_admins(lti_app):
+    app, tokens = lti_app
+    client = app.test_client()
+    from helpers import login
+
+    login(client, "admin")
+    page = client.get("/lti/platforms").get_data(as_text=True)
+    assert "http://localhost/lti/login" in page and "http://localhost/lti/launch" in page
+    assert "http://localhost/lti/jwks.json" in page
+    assert "drive-a-square" in page and "bad-field" not in page  # bundled only here
+    viewer = app.test_client()
+    login(viewer, "viewer")
+    assert viewer.get("/lti/platforms").status_code == 403
+
+
+def test_platforms_over_rest(lti_app):
+    app, tokens = lti_app
+    client = app.test_client()
+    admin = _bearer(tokens["admin"])
+    made = client.post("/api/lti/platforms", json=PLATFORM, headers=admin)
+    assert made.status_code == 201, made.get_json()
+    assert made.get_json()["learner_role"] == "viewer"
+    again = client.post("/api/lti/platforms", json=PLATFORM, headers=admin)
+    assert again.status_code == 409
+    listed = client.get("/api/lti/platforms", headers=admin).get_json()
+    assert [p["issuer"] for p in listed["platforms"]] == [PLATFORM["issuer"]]
+    assert listed["tool"]["launch_url"] == "http://localhost/lti/launch"
+    pid = listed["platforms"][0]["id"]
+    assert client.patch(f"/api/lti/platforms/{pid}", json={"learner_role": "operator"}, headers=admin).status_code == 200
+    assert client.delete(f"/api/lti/platforms/{pid}", headers=admin).status_code == 204
+    assert client.get("/api/lti/platforms", headers=admin).get_json()["platforms"] == []
+    assert client.post("/api/lti/platforms", json=PLATFORM, headers=_bearer(tokens["operator"])).status_code == 403
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"learner_role": "admin"}, "learner_role: 'admin' may do everything"),
+    ({"learner_role": "nobody"}, "learner_role: no role 'nobody'"),
+    ({"jwks_url": "ftp://x/keys"}, "jwks_url: 'ftp://x/keys' is not an http(s) URL"),
+    ({"deployment_ids": [" "]}, "deployment_ids: name at least one deployment"),
+])
+def test_a_bad_platform_is_refused_naming_the_field(lti_app, change, message):
+    app, tokens = lti_app
+    resp = app.test_client().post("/api/lti/platforms", json={**PLATFORM, **change}, headers=_bearer(tokens["admin"]))
+    assert resp.status_code == 422
+    assert resp.get_json()["error"]["message"].startswith(message)
+
+
+def test_cli_refuses_a_wide_learner_role(tmp_path):
+    done = cli("lti", "add-platform", "--issuer", "https://lms.example.org", "--client-id", "c", "--deployment-id", "d",
+               "--auth-login-url", "https://lms.example.org/auth", "--auth-token-url", "https://lms.example.org/token",
+               "--jwks-url", "https://lms.example.org/jwks", "--learner-role", "admin", data_dir=tmp_path)
+    assert done.returncode != 0 and "learner_role: 'admin' may do everything" in done.stderr
+    assert cli("lti", "platforms", data_dir=tmp_path).stdout == ""
+    schema = json.loads(cli("lti", "exercise-schema", data_dir=tmp_path).stdout)
+    assert {"id", "title", "pages", "robot", "check", "grading"} <= set(schema["properties"])
+
+
+def test_exercise_definitions_name_the_file_and_field_of_an_error(tmp_path):
+    with pytest.raises(ExerciseError, match=r"^bad-field.yaml: pages.1: Input should be 'drive', 'code' or 'desktop'"):
+        load_file(EXERCISES / "bad-field.yaml")
+    renamed = tmp_path / "other.yaml"
+    renamed.write_text((EXERCISES / "graded-score.yaml").read_text())
+    with pytest.raises(ExerciseError, match="id 'graded-score' must match the file name 'other'"):
+        load_file(renamed)
+    found, errors = load_all(ROOT / "packages" / "lti" / "exercises", EXERCISES)
+    assert set(found) == {"drive-a-square", "graded-score"}
+    assert len(errors) == 1 and errors[0].startswith("bad-field.yaml: pages.1")
+    assert found["graded-score"].robot.kind == "sim" and found["graded-score"].robot.sharing == "per_learner"
+    assert json_schema()["properties"]["robot"]
