@@ -42,7 +42,8 @@ def dashboard_page_context(package, page):
 
     tool = tool_of(package)
     found, errors = tool.exercises()
-    return {"platforms": tool.store.platforms(), "tool": tool_urls(), "exercises": sorted(found.values(), key=lambda e: e.id),
+    return {"platforms": tool.store.platforms(), "tool": tool_urls(),
+            "exercises": sorted(found.values(), key=lambda e: e.id),
             "exercise_errors": errors, "urls": {"platforms": url_for("lti.list_platforms")}}
 
 

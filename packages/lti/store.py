@@ -80,7 +80,8 @@ class Store:
 
     def platforms_of(self, issuer: str) -> list[dict[str, Any]]:
         with self.db.read() as conn:
-            rows = conn.execute(text("SELECT * FROM lti_platforms WHERE issuer = :i ORDER BY id"), {"i": issuer}).mappings()
+            rows = conn.execute(text("SELECT * FROM lti_platforms WHERE issuer = :i ORDER BY id"),
+                                {"i": issuer}).mappings()
             return [_platform(r) for r in rows]
 
     def platforms(self) -> list[dict[str, Any]]:
@@ -100,11 +101,13 @@ class Store:
     def use_login(self, state: str) -> dict[str, Any] | None:
         """The login ``state`` belongs to, marked used; None if unknown, used or expired."""
         with self.db.transaction() as conn:
-            taken = conn.execute(text("UPDATE lti_logins SET used = 1 WHERE state = :s AND used = 0 AND expires_at >= :now"),
+            taken = conn.execute(text(
+                "UPDATE lti_logins SET used = 1 WHERE state = :s AND used = 0 AND expires_at >= :now"),
                                  {"s": state, "now": self.clock()}).rowcount
             if not taken:
                 return None
-            return dict(conn.execute(text("SELECT * FROM lti_logins WHERE state = :s"), {"s": state}).mappings().first())
+            row = conn.execute(text("SELECT * FROM lti_logins WHERE state = :s"), {"s": state}).mappings().first()
+            return dict(row)
 
     # -- launches -------------------------------------------------------------------------------
     def add_launch(self, platform_id: int, user: str, sub: str, exercise: str, ags: dict) -> str:

@@ -116,7 +116,8 @@ class Tool:
         """(platform, claims) of a valid launch; the login state is used up either way."""
         login = self.store.use_login(state or "")
         if login is None:
-            raise launch.LaunchRefused("this launch was already used or has expired; open the exercise from the course again")
+            raise launch.LaunchRefused(
+                "this launch was already used or has expired; open the exercise from the course again")
         platform = self.store.platform(login["platform_id"])
         if platform is None:
             raise launch.LaunchRefused("the platform of this login is no longer registered")

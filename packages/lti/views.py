@@ -82,12 +82,14 @@ def create_mount(tool: Tool) -> Blueprint:
             code = tool.store.new_code("deep_link", {"platform": platform["id"], "claims": claims}, DEEP_LINK_TTL_S)
             allow_framing_from(tool.frame_origins(platform))
             found, errors = tool.exercises()
-            return render_template("lti/deep_link.html", page=None, grant=None, exercises=sorted(found.values(), key=lambda e: e.title),
+            return render_template("lti/deep_link.html", page=None, grant=None,
+                                   exercises=sorted(found.values(), key=lambda e: e.title),
                                    code=code, pick_url=url_for("lti_mount.deep_link_pick"))
         target = claims.get(CLAIM + "target_link_uri", "")
         exercise_id = (claims.get(CLAIM + "custom") or {}).get("exercise") or _exercise_id_from(target)
         if not exercise_id or exercise_id not in tool.exercises()[0]:
-            return _refused(tool, f"the course links to no exercise of this dashboard ({target or 'no target link'})", 404)
+            return _refused(
+                tool, f"the course links to no exercise of this dashboard ({target or 'no target link'})", 404)
         learner = tool.learner(platform, claims)
         launch_id = tool.store.add_launch(platform["id"], learner["name"], str(claims["sub"]), exercise_id,
                                           claims.get("https://purl.imsglobal.org/spec/lti-ags/claim/endpoint") or {})

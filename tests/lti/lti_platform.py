@@ -84,7 +84,8 @@ class Platform:
         jwk = json.loads(jwt.algorithms.RSAAlgorithm.to_jwk(self.key.public_key()))
         return {"keys": [{**jwk, "kid": self.kid, "alg": "RS256", "use": "sig"}]}
 
-    def login_start_url(self, user: str = "alice", exercise: str = "drive-a-square", message_hint: str | None = None) -> str:
+    def login_start_url(self, user: str = "alice", exercise: str = "drive-a-square",
+                        message_hint: str | None = None) -> str:
         """What a course page links to: the tool's OIDC login initiation."""
         target = self.tool_launch_url.replace("/lti/launch", f"/lti/exercise/{exercise}")
         query = {"iss": self.url, "login_hint": user, "target_link_uri": target, "client_id": self.client_id,

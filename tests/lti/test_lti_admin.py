@@ -56,7 +56,8 @@ def test_platforms_over_rest(lti_app):
     assert [p["issuer"] for p in listed["platforms"]] == [PLATFORM["issuer"]]
     assert listed["tool"]["launch_url"] == "http://localhost/lti/launch"
     pid = listed["platforms"][0]["id"]
-    assert client.patch(f"/api/lti/platforms/{pid}", json={"learner_role": "operator"}, headers=admin).status_code == 200
+    changed = client.patch(f"/api/lti/platforms/{pid}", json={"learner_role": "operator"}, headers=admin)
+    assert changed.status_code == 200 and changed.get_json()["learner_role"] == "operator"
     assert client.delete(f"/api/lti/platforms/{pid}", headers=admin).status_code == 204
     assert client.get("/api/lti/platforms", headers=admin).get_json()["platforms"] == []
     assert client.post("/api/lti/platforms", json=PLATFORM, headers=_bearer(tokens["operator"])).status_code == 403
@@ -97,3 +98,21 @@ def test_exercise_definitions_name_the_file_and_field_of_an_error(tmp_path):
     assert len(errors) == 1 and errors[0].startswith("bad-field.yaml: pages.1")
     assert found["graded-score"].robot.kind == "sim" and found["graded-score"].robot.sharing == "per_learner"
     assert json_schema()["properties"]["robot"]
+
+
+def test_external_credentials_are_only_for_external_accounts(lti_app):
+    from dashboard.api import Conflict, Forbidden, Invalid, external_account, external_credential
+
+    app, _ = lti_app
+    with app.app_context():
+        with pytest.raises(Forbidden):
+            external_credential("admin", 60)  # a password account: never minted by a package
+        with pytest.raises(Conflict):
+            external_account("admin", "viewer")  # another system cannot take over a local account
+        learner = external_account("lti-abc", "viewer", "A learner")
+        assert learner["role"] == "viewer" and "password_hash" not in learner
+        with pytest.raises(Invalid):
+            external_credential("lti-abc", 13 * 3600)
+        secret = external_credential("lti-abc", 60)
+    resp = app.test_client().get("/api/core/me", headers=_bearer(secret))
+    assert resp.status_code == 200 and resp.get_json()["name"] == "lti-abc"
