@@ -146,7 +146,9 @@ def test_a_drive_flood_stops_the_robot_within_a_second(stack, then):
     time.sleep(1.5)  # and stays stopped while any backlog drains
     assert stack.output() == 0.0
     if then == "goes_silent":
-        flooded = [r for r in ada.replies.values() if not r["ok"] and r["error"]["code"] == "flooding"]
+        # events handled after the cut-off are answered ("", 400) by Flask-SocketIO: no such client
+        answers = [r for r in ada.replies.values() if isinstance(r, dict)]
+        flooded = [r for r in answers if not r["ok"] and r["error"]["code"] == "flooding"]
         assert flooded and wait_for(lambda: ada.disconnected, 5)  # cut off, and told why
     bob = Client(stack, "bob")  # the lease is free and the dashboard answers at once
     started = time.monotonic()
@@ -182,7 +184,7 @@ def test_a_driver_sending_too_fast_is_stopped_by_its_stop_within_100_ms(stack, a
     if action == "disconnect":
         ada.close()
         return
-    codes = {r.get("error", {}).get("code") for r in ada.replies.values()}
+    codes = {r.get("error", {}).get("code") for r in ada.replies.values() if isinstance(r, dict)}
     assert "rate_limited" in codes and "flooding" not in codes
     if action == "estop":
         stack.robot.clear_estop()
