@@ -67,6 +67,26 @@ def test_a_grade_reaches_the_platform_by_ags(lti):
     assert score["activityProgress"] == "Completed" and score["gradingProgress"] == "FullyGraded"
 
 
+
+def test_a_grade_the_course_cannot_take_is_shown_to_the_learner(lti):
+    lti.platform.overrides = {"https://purl.imsglobal.org/spec/lti-ags/claim/endpoint": None}
+    resp = lti.launch(lti.authenticate(lti.start_login(user="gus", exercise="graded-score")))
+    grant, check_url = _grant_and_check_url(resp.text)
+    body = requests.post(lti.server.url + check_url, headers={"Authorization": f"Bearer {grant}"}, timeout=60).json()
+    assert body["score"] == 0.75 and body["grade_sent"] is False
+    assert body["grade_error"] == "this launch has no grade line item: the score stays here"
+    # the platform refuses the tool's client assertion (it checks it against other keys)
+    lti.platform.overrides = {}
+    tool_jwks, lti.platform.tool_jwks_url = lti.platform.tool_jwks_url, f"{lti.platform.url}/jwks.json"
+    try:
+        resp = lti.launch(lti.authenticate(lti.start_login(user="gus", exercise="graded-score")))
+        grant, check_url = _grant_and_check_url(resp.text)
+        body = requests.post(lti.server.url + check_url, headers={"Authorization": f"Bearer {grant}"}, timeout=60).json()
+    finally:
+        lti.platform.tool_jwks_url = tool_jwks
+    assert body["grade_sent"] is False and "/token answered 401" in body["grade_error"]
+    assert lti.platform.scores == []
+
 def test_another_learner_cannot_run_the_check_of_a_launch(lti):
     first = lti.launch(lti.authenticate(lti.start_login(user="dave", exercise="graded-score")))
     _, check_url = _grant_and_check_url(first.text)
