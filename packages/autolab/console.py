@@ -25,7 +25,8 @@ class Console:
         self.lab_config = LabConfig(package.data_dir / "lab.toml")
         self.lab = Lab(lambda: package.robots.links if package.robots else [])
         self.jobs = Jobs(self.store, self.experiments, self.agents)
-        self.metrics = JobMetrics(self.store, package.data_dir / "jobs", self.lab.map)
+        self.jobs_dir = package.data_dir / "jobs"
+        self.metrics = JobMetrics(self.store, self.jobs_dir, self.lab.map)
         self.runner: Runner | None = None
         self._lock_handle = None
         self._cache: tuple[tuple, dict] | None = None

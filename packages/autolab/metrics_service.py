@@ -91,6 +91,14 @@ def ranking(jobs: dict[str, list[dict]]) -> list[dict]:
             for r in maps.rank(values, order)]
 
 
+def as_gd1(described: dict) -> dict:
+    """A map as a robot describes it, in gd1: the robots give ground tiles an orientation too
+    ("floor/E"), which gd1 has only for road tiles."""
+    tiles = [[cell if cell.split("/")[0] in maps.DRIVABLE_KINDS else cell.split("/")[0] for cell in row]
+             for row in described["tiles"]]
+    return {**described, "tiles": tiles}
+
+
 class JobMetrics:
     """The metrics views of stored jobs (their folders under ``jobs_dir``). ``lab_map()`` is the
     lab's map now: the fallback for a job folder without its map.json."""
@@ -108,7 +116,7 @@ class JobMetrics:
 
     def map_of(self, job_id: int, name: str) -> maps.DuckietownMap | None:
         described = self.described_map(job_id, name)
-        return None if described is None else maps.parse_map(described, name)
+        return None if described is None else maps.parse_map(as_gd1(described), name)
 
     def _trajectory(self, episode: dict) -> dict | None:
         path = Path(episode["folder"]) / "trajectory.json"

@@ -3,14 +3,16 @@ across jobs (thin adapters over metrics_service and compare)."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any, Literal
 
-from flask import Response
+from flask import Response, render_template, send_file, url_for
 from pydantic import BaseModel, Field
 
 from dashboard.api import ApiBlueprint, Invalid, NotFound
 
-from . import compare
+from . import compare, report
 from .metrics_service import JobMetrics
 
 MAX_COMPARED = 50
@@ -108,4 +110,47 @@ def create_results_blueprint(console) -> ApiBlueprint:
                             headers={"Content-Disposition": f'attachment; filename="{name}"'})
         return table
 
+    @api.get("/jobs/<int:job_id>/report", permission=view, summary="The job's report page (HTML)")
+    def job_report(job_id: int):
+        content = report.build(console.store, console.metrics, console.jobs_dir, console.jobs.view(job_id))
+        return Response(render_report(console.package, content), mimetype="text/html")
+
+    @api.get("/jobs/<int:job_id>/episodes/<int:index>/files/<name>", permission=view,
+             summary="One of an episode's files (AIDO logs, trajectory JSON or CSV, commands, ...)")
+    def episode_file(job_id: int, index: int, name: str):
+        console.jobs.view(job_id)
+        episode = console.store.episode(job_id, index)
+        if episode is None:
+            raise NotFound(f"episode {index} of job {job_id}")
+        folder = Path(episode["folder"])
+        if name == "trajectory.csv" and (folder / "trajectory.json").exists():
+            trajectory = json.loads((folder / "trajectory.json").read_text())
+            return Response(report.trajectory_csv(trajectory), mimetype="text/csv",
+                            headers={"Content-Disposition": f'attachment; filename="job{job_id}-ep{index}-trajectory.csv"'})
+        if not report.DOWNLOADABLE.match(name) or not (folder / name).is_file():
+            raise NotFound(f"episode {index} of job {job_id} has no file {name!r}")
+        return send_file(folder / name, as_attachment=True, download_name=f"job{job_id}-ep{index}-{name}")
+
     return api
+
+
+def render_report(package, content: dict) -> str:
+    job_id = content["job"]["id"]
+    page = next((p for p in package.manifest.pages if p.id == "lab"), None)  # the menu entry it belongs to
+    data = {"map": content["map"], "metrics": list(content["table"]["metrics"]), "units": content["metrics"]["units"],
+            "active": content["metrics"]["active"],
+            "robots": sorted({n for e in content["episodes"] if e["trajectory"] for n in e["trajectory"]["robots"]}),
+            "episodes": [{"index": e["index"], "robots": e["trajectory"]["robots"],
+                          "series": _active_series(e["series"], content["metrics"]["active"])}
+                         for e in content["episodes"] if e["trajectory"]]}
+    urls = {"compare_csv": url_for("autolab_results.compare_jobs", jobs=str(job_id), format="csv"),
+            "file": url_for("autolab_results.episode_file", job_id=job_id, index=0, name="NAME")
+            .replace("/episodes/0/", "/episodes/INDEX/")}
+    return render_template("autolab/report.html", package=package, page=page, embed=False, layout="base.html",
+                           r=content, data=data, urls=urls)
+
+
+def _active_series(series: dict | None, active: list[str]) -> dict | None:
+    if not series:
+        return None
+    return next((series[name] for name in active if name in series), None)

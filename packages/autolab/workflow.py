@@ -21,6 +21,7 @@ from .jobs import ABORTED, ERROR, FAILED, HOST_ERROR, SUCCESS, TIMEOUT, Jobs
 from .lab import CAMERA, TELEMETRY, HostError, Lab, latest_value
 from .metrics_service import MAP_FILE
 from .recorder import Recorder, aido_commands, read_envelopes
+from .recording import EpisodeRecording, finish_episode
 
 log = logging.getLogger("dashboard.pkg.autolab")
 TICK_S = 0.05
@@ -100,6 +101,9 @@ class Runner:
             lab_map = self.lab.map()
             if lab_map is not None:  # the metrics are computed on the map the job ran on
                 (folder / MAP_FILE).write_text(json.dumps(lab_map.describe()))
+            (folder / "robots.json").write_text(json.dumps(  # for the report: what each robot is
+                {link.name: {k: v for k, v in link.description.items() if k != "map"} for link in assignment.values()},
+                default=str))
             self.compliance(job_id, experiment, assignment, folder)
             self.environment(job_id, experiment, assignment, folder)
             outcomes = []
@@ -229,8 +233,10 @@ class Runner:
         time.sleep(max(0.0, last_stop + AIDO_SETTLE_S - time.monotonic()))
         t0 = time.time()
         recorder = Recorder(self.lab, list(names.values()), t0)
+        recording = EpisodeRecording(folder, list(assignment.values()), t0, job_id, index)
+        ended_at = 0.0
         try:
-            with recorder:
+            with recorder, recording:
                 def launch(name: str) -> agent_runner.Running:
                     link = assignment_by_name(assignment, name)
                     return agent_runner.start(spec, self.lab_config.fifos_for(link), name, folder / f"agent-{name}",
@@ -256,6 +262,9 @@ class Runner:
             for link in assignment.values():
                 self.lab.stop(link)
             self._keep(folder, started, assignment, t0, recorder, experiment)
+            finish_episode(recording, folder, self.lab.map(),
+                           {link.name: [(0.0, lights_at_start.get(link.name)), (time.time() - t0, self.lab.lights(link))]
+                            for link in assignment.values() if lights_at_start.get(link.name) is not None})
         self.jobs.step(job_id, "run", "ok", f"ended: {outcome.termination or outcome.state} after {ended_at:.1f} s",
                        episode=index, detail=outcome.detail)
         if outcome.state == "completed":

@@ -95,6 +95,6 @@ def test_the_lab_page_works_on_a_phone(lab_console, new_page):
     page.locator("#map g.robot").first.tap()
     expect(page.locator("#robot-detail")).to_be_visible()
     page.click("#estop-all")
-    expect(page.locator("#running")).to_contain_text("e-stop sent to duckiebot, duckiebot2, duckiebot3")
+    expect(page.locator("#estop-message")).to_contain_text("E-stop sent to duckiebot, duckiebot2, duckiebot3")
     expect(page.locator('#robots li[data-robot="duckiebot"]')).to_contain_text("e-stopped", timeout=5000)
     assert not [e for e in w.errors if "favicon" not in e], w.errors

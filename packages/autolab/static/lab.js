@@ -256,8 +256,8 @@
   $("estop-all").addEventListener("click", async () => {
     try {
       const r = await api("POST", d.estopUrl);
-      $("running").textContent = `e-stop sent to ${r.robots.join(", ") || "no robot"}`;
-    } catch (e) { $("running").textContent = e.message; }
+      $("estop-message").textContent = `E-stop sent to ${r.robots.join(", ") || "no robot"} at ${fmtTime(Date.now() / 1000)}.`;
+    } catch (e) { $("estop-message").textContent = `E-stop failed: ${e.message}`; }
   });
   $("robot-reset").addEventListener("click", async () => {
     try {
