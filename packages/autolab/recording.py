@@ -84,6 +84,8 @@ class EpisodeRecording:
                         self.rec.log(f"robots/{name}/metrics/{key}", rr.Scalars(robot_series[key][k]))
             for name, levels in sorted(lights.items()):
                 for t, level in levels:
+                    if level is None:
+                        continue
                     self.rec.set_time(TIMELINE, duration=max(0.0, t))
                     self.rec.log(f"lighting/{name}", rr.Scalars(level))
             self.rec.flush()

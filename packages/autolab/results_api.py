@@ -14,6 +14,7 @@ from dashboard.api import ApiBlueprint, Invalid, NotFound
 
 from . import compare, report
 from .metrics_service import JobMetrics
+from .recording import FILE as RECORDING
 
 MAX_COMPARED = 50
 
@@ -130,6 +131,17 @@ def create_results_blueprint(console) -> ApiBlueprint:
         if not report.DOWNLOADABLE.match(name) or not (folder / name).is_file():
             raise NotFound(f"episode {index} of job {job_id} has no file {name!r}")
         return send_file(folder / name, as_attachment=True, download_name=f"job{job_id}-ep{index}-{name}")
+
+    @api.get("/jobs/<int:job_id>/episodes/<int:index>/recording.rrd", permission=view,
+             summary="The episode's rerun recording (camera frames, poses, commands, metrics, lighting)")
+    def episode_recording(job_id: int, index: int):
+        console.jobs.view(job_id)
+        episode = console.store.episode(job_id, index)
+        path = Path(episode["folder"]) / RECORDING if episode is not None else None
+        if path is None or not path.is_file():
+            raise NotFound(f"episode {index} of job {job_id} has no recording")
+        return send_file(path, mimetype="application/octet-stream", as_attachment=True,
+                         download_name=f"job{job_id}-episode{index}.rrd")
 
     return api
 

@@ -234,7 +234,6 @@ class Runner:
         t0 = time.time()
         recorder = Recorder(self.lab, list(names.values()), t0)
         recording = EpisodeRecording(folder, list(assignment.values()), t0, job_id, index)
-        ended_at = 0.0
         try:
             with recorder, recording:
                 def launch(name: str) -> agent_runner.Running:

@@ -172,3 +172,11 @@ def test_repeatability_tables_like_the_thesis(lab):
                                         ["robots", "robot=all", "5"], ["labs", "lab=loop", "5"]]
     mpd_mean = rows[0].index("mpd mean (m)")
     assert float(rows[5][mpd_mean]) == pytest.approx(0.04)
+
+
+def test_a_map_as_the_robots_describe_it_is_read_as_gd1():
+    described = {"name": "loop", "tile_size": 0.585, "rows": 2, "cols": 2,
+                 "tiles": [["floor/E", "grass/N"], ["straight/E", "curve_left/N"]]}
+    gd1 = metrics_service.as_gd1(described)
+    assert gd1["tiles"] == [["floor", "grass"], ["straight/E", "curve_left/N"]]
+    assert metrics_service.maps.parse_map(gd1, "loop").tile_size == 0.585
