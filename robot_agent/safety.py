@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 
@@ -48,7 +48,6 @@ class SafetyState:
     target: tuple[float, float] = (0.0, 0.0)  # validated, clamped command
     output: tuple[float, float] = (0.0, 0.0)  # what the robot is told, after limits
     deadman_tripped: bool = True
-    events: list = field(default_factory=list)
 
 
 def _clamp(value: float, limit: float) -> float:
@@ -117,12 +116,6 @@ class Safety:
             s.driver, s.target, s.output, s.deadman_tripped = None, (0.0, 0.0), (0.0, 0.0), True
         self._on_event("driver_lost", {"driver": client})
         return True
-
-    def release(self, client: str) -> None:
-        """An explicit stop from the driver: zero now and let others drive."""
-        with self._lock:
-            if self.state.driver == client:
-                self.state.target, self.state.output = (0.0, 0.0), (0.0, 0.0)
 
     def estop(self, reason: str = "") -> None:
         with self._lock:
