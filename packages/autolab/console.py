@@ -11,6 +11,7 @@ from .definitions import BUNDLED_DIR, DefinitionsInvalid, Experiment, load_all
 from .jobs import JobError, Jobs
 from .lab import Lab
 from .metrics_service import JobMetrics
+from .rerun_viewer import Viewer
 from .labconfig import LabConfig, LabConfigError
 from .store import Store
 from .workflow import Runner
@@ -27,6 +28,7 @@ class Console:
         self.jobs = Jobs(self.store, self.experiments, self.agents)
         self.jobs_dir = package.data_dir / "jobs"
         self.metrics = JobMetrics(self.store, self.jobs_dir, self.lab.map)
+        self.viewer = Viewer(package.data_dir / "rerun-home")
         self.runner: Runner | None = None
         self._lock_handle = None
         self._cache: tuple[tuple, dict] | None = None
@@ -99,6 +101,7 @@ class Console:
         self.runner.start()
 
     def stop(self) -> None:
+        self.viewer.stop()
         if self.runner:
             self.runner.stop()
         if self._lock_handle is not None:

@@ -65,6 +65,9 @@ def dashboard_setup(package):
     from .results_api import create_results_blueprint
 
     package.add_blueprint(create_results_blueprint(console))
+    from .rerun_viewer import create_mount
+
+    package.add_mount(create_mount(console.viewer, package.permission("view")))
 
 
 def _exclusive(package):

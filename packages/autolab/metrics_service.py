@@ -23,10 +23,20 @@ MAP_FILE = "map.json"  # in the job's folder: the map as the robots described it
 COUNTED = "completed"  # only completed episodes enter summaries and scores (the others' data is not trusted)
 
 
+def pose_log(poses: list[dict]) -> list[tuple[float, float, float, float]]:
+    """(t, x, y, yaw) rows with rising times: a pose stored twice at one time (the same
+    localization sample, or two within the trajectory's 0.1 ms rounding) counts once."""
+    log: list[tuple[float, float, float, float]] = []
+    for p in poses:
+        if not log or p["t"] > log[-1][0]:
+            log.append((p["t"], p["x"], p["y"], p["yaw"]))
+    return log
+
+
 def robot_metrics(m: maps.DuckietownMap, poses: list[dict]) -> dict[str, float | None]:
     """The metrics of one robot's poses [{t, x, y, yaw}] (None where a metric has no value:
     MPD/MOD of a robot that was never in a lane, any metric of fewer than two poses)."""
-    log = [(p["t"], p["x"], p["y"], p["yaw"]) for p in poses]
+    log = pose_log(poses)
     if len(log) < 2:
         return dict.fromkeys(KEYS)
     values: dict[str, float | None] = dict(maps.episode_metrics(m, log).as_dict())
@@ -40,7 +50,7 @@ def robot_metrics(m: maps.DuckietownMap, poses: list[dict]) -> dict[str, float |
 
 def robot_series(m: maps.DuckietownMap, poses: list[dict]) -> dict:
     """Every metric's running total at each pose time, for plots: {t: [...], KEY: [...]}."""
-    log = [(p["t"], p["x"], p["y"], p["yaw"]) for p in poses]
+    log = pose_log(poses)
     if len(log) < 2:
         return {"t": [p["t"] for p in poses], **{k: [0.0] * len(poses) for k in maps.METRIC_KEYS}}
     series = maps.metric_series(m, log)

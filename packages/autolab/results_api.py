@@ -157,7 +157,11 @@ def render_report(package, content: dict) -> str:
                          for e in content["episodes"] if e["trajectory"]]}
     urls = {"compare_csv": url_for("autolab_results.compare_jobs", jobs=str(job_id), format="csv"),
             "file": url_for("autolab_results.episode_file", job_id=job_id, index=0, name="NAME")
-            .replace("/episodes/0/", "/episodes/INDEX/")}
+            .replace("/episodes/0/", "/episodes/INDEX/"),
+            # the viewer loads the recording from the dashboard's own route (same origin, same session)
+            "viewer": url_for("autolab_mount.viewer_files", subpath="",
+                              url=url_for("autolab_results.episode_recording", job_id=job_id, index=0, _external=True)
+                              .replace("/episodes/0/", "/episodes/INDEX/"))}
     return render_template("autolab/report.html", package=package, page=page, embed=False, layout="base.html",
                            r=content, data=data, urls=urls)
 

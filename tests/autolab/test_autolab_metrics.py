@@ -180,3 +180,11 @@ def test_a_map_as_the_robots_describe_it_is_read_as_gd1():
     gd1 = metrics_service.as_gd1(described)
     assert gd1["tiles"] == [["floor", "grass"], ["straight/E", "curve_left/N"]]
     assert metrics_service.maps.parse_map(gd1, "loop").tile_size == 0.585
+
+
+def test_a_pose_stored_twice_at_one_time_counts_once():
+    m = metrics_service.maps.parse_map(LOOP, "loop")
+    poses = drive(0.0)
+    doubled = [p for p in poses for _ in (0, 1)]
+    assert metrics_service.pose_log(doubled) == metrics_service.pose_log(poses)
+    assert metrics_service.robot_metrics(m, doubled) == metrics_service.robot_metrics(m, poses)

@@ -32,7 +32,7 @@
     return;
   }
   const plots = [];
-  for (const key of data.metrics) {
+  for (const key of data.metrics.filter((k) => withSeries[0].series[k])) { // MPD/MOD are per episode, not over time
     const box = document.createElement("figure");
     box.className = "report-plot";
     box.dataset.metric = key;
