@@ -128,3 +128,20 @@ def test_every_episode_has_a_recording_that_passes_rrd_verify(console, finished,
     assert console.api("GET", f"/jobs/{job_id}/episodes/99/recording.rrd").status_code == 404
     anonymous = requests.get(f"{console.url}/api/autolab/jobs/{job_id}/episodes/1/recording.rrd", timeout=10)
     assert anonymous.status_code in (401, 403)
+
+
+def test_the_recording_viewer_is_only_for_signed_in_viewers(console, finished):
+    anonymous = requests.get(f"{console.url}/autolab/viewer/", timeout=10, allow_redirects=False)
+    assert anonymous.status_code in (302, 401, 403)
+    assert "Rerun" not in anonymous.text
+    if anonymous.status_code == 302:
+        assert "/login" in anonymous.headers["Location"]
+    # a viewer's token reaches the viewer's page (the rerun binary of the installed SDK, on 127.0.0.1)
+    page = requests.get(f"{console.url}/autolab/viewer/", timeout=60,
+                        headers={"Authorization": f"Bearer {console.tokens['viewer']}"})
+    assert page.status_code == 200 and "re_viewer.js" in page.text
+    wasm = requests.head(f"{console.url}/autolab/viewer/re_viewer_bg.wasm", timeout=60,
+                         headers={"Authorization": f"Bearer {console.tokens['viewer']}"})
+    assert wasm.status_code == 200
+    assert requests.get(f"{console.url}/autolab/viewer/../settings.toml", timeout=10,
+                        headers={"Authorization": f"Bearer {console.tokens['viewer']}"}).status_code == 404
