@@ -203,6 +203,12 @@ class TeleopNamespace(PackageNamespace):
         self.watchers.setdefault(robot, set()).add(request.sid)
         return {"ok": True, "state": self.teleop.state(robot, request.sid)}
 
+    @require("teleop.view")
+    @for_robot
+    def on_ping(self, robot, data):
+        """The page's round-trip probe (counted like every event), so a slow-link hold can clear."""
+        return {"ok": True}
+
     @require("teleop.drive")
     @for_robot
     def on_acquire(self, robot, data):
@@ -356,7 +362,7 @@ def dashboard_page_context(package, page):
     if chosen:
         link = package.robots.get(chosen)
         cameras = [f"{chosen}/{c.get('id')}" for c in link.description.get("cameras", [])]
-    return {"robots": robots, "robot": chosen, "camera_id": cameras[0] if cameras else None,
+    return {"robot_names": robots, "robot": chosen, "camera_id": cameras[0] if cameras else None,
             "settings": package.settings,
             "state_url": url_for("teleop.robot_state", robot=chosen) if chosen else None,
             "camera_js": package.peer_static_url("camera", "camera-view.js")}

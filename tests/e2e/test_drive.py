@@ -4,6 +4,7 @@
 import math
 import time
 
+import psutil
 import pytest
 import requests
 from helpers import wait_for
@@ -170,3 +171,81 @@ def test_frozen_camera_holds_motion(stack, new_page):
     assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)  # fresh frames: driving resumes
     page.keyboard.up("KeyW")
     assert stack.wait(lambda: stack.speed() == 0.0, timeout=1)
+
+
+def dashboard_process(stack) -> psutil.Process:
+    """The `dashboard serve` process that scripts/run-dev.sh started (not the agent)."""
+    children = psutil.Process(stack.proc.pid).children(recursive=True)
+    return next(p for p in children if "serve" in p.cmdline())
+
+
+def test_a_slow_moment_holds_motion_and_the_page_drives_again_by_itself(stack, new_page):
+    page = open_drive(new_page, stack, "ada").page
+    take_control(page)
+    page.keyboard.down("KeyW")
+    assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
+    dashboard = dashboard_process(stack)
+    dashboard.suspend()  # SIGSTOP: a Wi-Fi hiccup or a loaded host, as the browser sees it
+    time.sleep(0.6)
+    dashboard.resume()
+    hold = page.locator("#hold-reason")
+    expect(hold).to_contain_text("commands are slow", timeout=3000)
+    expect(hold).to_contain_text("resuming once answers stay under")  # it says what it waits for
+    page.keyboard.up("KeyW")
+    assert stack.wait(lambda: stack.speed() == 0.0, timeout=2)
+    expect(hold).to_be_hidden(timeout=5000)  # the pings went on: the hold cleared by itself
+    page.keyboard.down("KeyW")
+    assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)  # no reload
+    page.keyboard.up("KeyW")
+    assert stack.wait(lambda: stack.speed() == 0.0, timeout=1)
+    expect(page.locator("#rtt")).to_contain_text("ms")
+
+
+def test_robot_says_clears_on_release_space_estops_and_the_chip_names_the_robot(stack, new_page):
+    w = open_drive(new_page, stack, "ada")
+    page = w.page
+    expect(page.locator(f'#robot-status .status.robot[data-robot="{ROBOT}"] .robot-name')).to_have_text(ROBOT)
+    expect(page.locator(".keys")).to_contain_text("Space")
+    take_control(page)
+    page.keyboard.down("KeyW")
+    assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
+    expect(page.locator("#acked")).to_contain_text("m/s")
+    page.keyboard.up("KeyW")
+    expect(page.locator("#acked")).to_have_text("stopped")  # not the last speed the robot acknowledged
+    assert stack.wait(lambda: stack.speed() == 0.0, timeout=1)
+    page.keyboard.down("KeyW")
+    assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
+    page.keyboard.press("Space")  # the keyboard e-stop, with W still held
+    assert stack.wait(lambda: stack.speed() == 0.0, timeout=1)
+    expect(page.locator("#estop")).to_have_attribute("data-engaged", "true", timeout=3000)
+    expect(page.locator("#acked")).to_have_text("stopped (e-stop)")
+    page.wait_for_timeout(500)
+    assert stack.speed() == 0.0 and stack.state()["estop"] is True
+    page.keyboard.up("KeyW")
+    page.click("#clear-estop")  # focused now: Space must e-stop again, not "click" Clear
+    expect(page.locator("#estop")).to_have_attribute("data-engaged", "false", timeout=3000)
+    page.keyboard.press("Space")
+    expect(page.locator("#estop")).to_have_attribute("data-engaged", "true", timeout=3000)
+    page.wait_for_timeout(300)
+    assert stack.state()["estop"] is True
+    page.click("#clear-estop")
+    expect(page.locator("#estop")).to_have_attribute("data-engaged", "false", timeout=3000)
+    page.keyboard.press("Escape")
+    expect(page.locator("#estop")).to_have_attribute("data-engaged", "true", timeout=3000)
+    assert w.errors == []
+
+
+def test_a_viewer_is_told_they_can_view_not_drive_and_who_clears_an_estop(stack, new_page):
+    w = open_drive(new_page, stack, "val")
+    page = w.page
+    notice = page.locator("#view-only")
+    expect(notice).to_contain_text("You can view, not drive")
+    expect(notice).to_contain_text("teleop.override")
+    for hidden in ("#joystick", "#speed", "#acquire", "#clear-estop"):
+        expect(page.locator(hidden)).to_be_hidden()
+    page.keyboard.press("Escape")  # a viewer may stop the robot
+    expect(page.locator("#estop")).to_have_attribute("data-engaged", "true", timeout=3000)
+    expect(page.locator("#clear-estop")).to_be_hidden()
+    expect(page.locator("#estop-note")).to_have_text("e-stop by val. An operator (teleop.override) can clear it.")
+    assert stack.state()["estop"] is True
+    assert w.errors == []

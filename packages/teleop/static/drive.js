@@ -16,7 +16,7 @@
   const $ = (id) => document.getElementById(id);
   const ui = {
     lease: $("lease-text"), acquire: $("acquire"), release: $("release"), takeover: $("takeover"),
-    clear: $("clear-estop"), estop: $("estop"), requests: $("requests"), joystick: $("joystick"),
+    clear: $("clear-estop"), estop: $("estop"), estopNote: $("estop-note"), requests: $("requests"), joystick: $("joystick"),
     speed: $("speed"), speedValue: $("speed-value"), commanded: $("commanded"), acked: $("acked"),
     measured: $("measured"), rtt: $("rtt"), hold: $("hold-reason"), age: $("video-age"), fps: $("video-fps"),
   };
@@ -54,6 +54,9 @@
     ui.clear.hidden = !cfg.canOverride || !state.estop;
     ui.estop.dataset.engaged = String(state.estop);
     ui.estop.textContent = state.estop ? "E-STOP ENGAGED" : "STOP";
+    ui.estopNote.hidden = !state.estop;
+    ui.estopNote.textContent = state.estop ? `${s.estop_reason || "E-stop engaged"}. `
+      + (cfg.canOverride ? "Press Clear e-stop to drive again." : "An operator (teleop.override) can clear it.") : "";
     ui.joystick.dataset.enabled = String(iDrive());
     ui.requests.replaceChildren(...(s.lease.requests || []).map((name) => {
       const li = document.createElement("li");
@@ -66,7 +69,8 @@
       }
       return li;
     }));
-    if (s.measured) ui.measured.textContent = `${num(s.measured.v)} m/s · ${num(s.measured.omega)} rad/s`;
+    ui.measured.textContent = s.measured ? `${num(s.measured.v)} m/s · ${num(s.measured.omega)} rad/s` : "—";
+    if (state.estop) ui.acked.textContent = "stopped (e-stop)";
   }
   const num = (x) => (typeof x === "number" ? x.toFixed(2) : "—");
   function show(ack) {
@@ -84,7 +88,8 @@
   ui.release.addEventListener("click", () => { sendStop(); socket.emit("release", { robot: cfg.robot }, show); });
   ui.takeover.addEventListener("click", () => socket.emit("takeover", { robot: cfg.robot }, show));
   ui.clear.addEventListener("click", () => socket.emit("clear_estop", { robot: cfg.robot }, show));
-  ui.estop.addEventListener("click", () => { sendStop(); socket.emit("estop", { robot: cfg.robot }, show); });
+  function estop() { input.keys.clear(); input.joystick = null; sendStop(); socket.emit("estop", { robot: cfg.robot }, show); }
+  ui.estop.addEventListener("click", estop);
 
   setInterval(async () => { // measured velocity and pose, 5 times a second
     try { render(await window.dashboard.api("GET", cfg.stateUrl)); } catch (e) { /* shown by the socket state */ }
@@ -107,12 +112,20 @@
   }
   const KEYS = { KeyW: [1, 0], ArrowUp: [1, 0], KeyS: [-1, 0], ArrowDown: [-1, 0],
                  KeyA: [0, 1], ArrowLeft: [0, 1], KeyD: [0, -1], ArrowRight: [0, -1] };
+  const ESTOP_KEYS = new Set(["Space", "Escape"]);
   window.addEventListener("keydown", (e) => {
+    if (ESTOP_KEYS.has(e.code) && !e.target.closest("input, textarea, select")) {
+      e.preventDefault(); // Space would also "click" a focused button
+      if (!e.repeat) estop();
+      return;
+    }
     if (!KEYS[e.code] || e.target.closest("input, textarea, select")) return;
     e.preventDefault();
     input.keys.add(e.code);
   });
   window.addEventListener("keyup", (e) => {
+    // a focused button is "clicked" on Space's keyup: never let the e-stop key clear the e-stop
+    if (ESTOP_KEYS.has(e.code) && !e.target.closest("input, textarea, select")) { e.preventDefault(); return; }
     if (!KEYS[e.code]) return;
     input.keys.delete(e.code);
     if (!input.keys.size) sendStop();
@@ -139,15 +152,43 @@
   }
 
   // --- holds ---------------------------------------------------------------------------------
-  let rttMs = null;
+  // The round trip to the dashboard is measured all the time (a light ping every 250 ms, and
+  // every drive answer), so a hold for a slow link clears by itself: motion resumes once every
+  // answer has been fast for RECOVER_MS and nothing is left unanswered for longer than the bound.
+  const PING_MS = 250, RECOVER_MS = 1000;
+  const rtt = { last: null, slowMs: null, slowAt: -Infinity, pending: new Set() };
+  function measured(ms) {
+    rtt.last = ms;
+    ui.rtt.textContent = isFinite(ms) ? `${ms.toFixed(0)} ms` : "no answer";
+    if (ms > cfg.maxRttMs) { rtt.slowMs = ms; rtt.slowAt = performance.now(); }
+  }
+  function timed(event, data, onAnswer) { // emit, measure the round trip, and count it as pending
+    const sent = performance.now();
+    rtt.pending.add(sent);
+    socket.timeout(2000).emit(event, data, (err, ack) => {
+      rtt.pending.delete(sent);
+      measured(err ? Infinity : performance.now() - sent);
+      if (onAnswer) onAnswer(err, ack);
+    });
+  }
+  setInterval(() => { if (state.connected) timed("ping", { robot: cfg.robot }); }, PING_MS);
+  function slowLink() { // why the link is slow, or null once it has been healthy for RECOVER_MS
+    const now = performance.now();
+    const oldest = rtt.pending.size ? Math.min(...rtt.pending) : now;
+    if (now - oldest > cfg.maxRttMs) { rtt.slowMs = now - oldest; rtt.slowAt = now; }
+    if (now - rtt.slowAt >= RECOVER_MS) return null;
+    const waited = now - oldest > cfg.maxRttMs ? `no answer for ${Math.round(now - oldest)} ms`
+      : isFinite(rtt.slowMs) ? `${Math.round(rtt.slowMs)} ms round trip` : "no answer";
+    return `commands are slow (${waited}); resuming once answers stay under ${Math.round(cfg.maxRttMs)} ms for ${RECOVER_MS / 1000} s`;
+  }
   function localHold() {
-    if (!state.connected) return "disconnected from the dashboard";
-    if (state.estop) return "e-stop engaged";
+    if (!state.connected) return "disconnected from the dashboard; reconnecting…";
+    if (state.estop) return cfg.canOverride ? "e-stop engaged; press Clear e-stop to drive again"
+      : "e-stop engaged; an operator (teleop.override) must clear it";
     if (video && video.ageMs > cfg.staleMs) {
-      return isFinite(video.ageMs) ? `video is stale (${Math.round(video.ageMs)} ms old)` : "waiting for video";
+      return isFinite(video.ageMs) ? `video is stale (${Math.round(video.ageMs)} ms old); waiting for fresh frames` : "waiting for video";
     }
-    if (rttMs !== null && rttMs > cfg.maxRttMs) return `commands are slow (${Math.round(rttMs)} ms round trip)`;
-    return null;
+    return slowLink();
   }
   function setHold(reason, force) {
     ui.hold.hidden = !reason;
@@ -161,6 +202,7 @@
     if (!state.connected) return;
     moving = false;
     ui.commanded.textContent = "0.00 m/s · 0.00 rad/s";
+    ui.acked.textContent = "stopped"; // an older answer is not what the robot does now
     socket.emit("stop", { robot: cfg.robot, seq }); // no drive command up to seq may follow it
   }
   function tick() {
@@ -176,13 +218,10 @@
     if (reason) return;
     const v = held.v * speed(), omega = held.w * turn();
     const mySeq = ++seq;
-    const sent = performance.now();
     moving = v !== 0 || omega !== 0;
     ui.commanded.textContent = `${num(v)} m/s · ${num(omega)} rad/s`;
-    socket.timeout(1000).emit("drive", { robot: cfg.robot, v, omega, seq: mySeq }, (err, ack) => {
-      if (err) { rttMs = Infinity; ui.rtt.textContent = "no answer"; return; }
-      rttMs = performance.now() - sent;
-      ui.rtt.textContent = `${rttMs.toFixed(0)} ms`;
+    timed("drive", { robot: cfg.robot, v, omega, seq: mySeq }, (err, ack) => {
+      if (err || !moving) return; // no answer (measured as such), or stopped since: not what the robot does now
       if (!ack.ok) { ui.acked.textContent = ack.error.message; return; }
       if (ack.superseded) return; // a newer command (or a stop) was handled first
       ui.acked.textContent = ack.held ? `held: ${ack.held}` : `${num(ack.applied.v)} m/s · ${num(ack.applied.omega)} rad/s`;
