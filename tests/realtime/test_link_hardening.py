@@ -3,9 +3,14 @@ hello, and the age of drive commands, against a real robot-agent process."""
 
 from __future__ import annotations
 
+import json
+import os
 import socket
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import cbor2
 import psutil
@@ -73,11 +78,11 @@ def huge_hello() -> bytes:
     return len(body).to_bytes(4, "big") + body
 
 
-def attack(socket_path: str, results) -> None:
+def attack(socket_path: str, report) -> None:
     """Five 3.7 MB hellos, then 60 unauthenticated connections that each send a 4 MiB-1 frame
     one byte short of whole and keep it open; run in a process of its own, so that the
-    monitor's timing is the agent's, not this process's. Puts the agent's answers to the hellos,
-    then "done" once the 60 partial frames are out (the connections stay open until told)."""
+    monitor's timing is the agent's, not this process's. Reports the agent's answers to the
+    hellos, then "done" once the 60 partial frames are out (they stay open another second)."""
     class Target:
         socket = socket_path
 
@@ -91,7 +96,7 @@ def attack(socket_path: str, results) -> None:
             pass  # the agent closed the connection before it all went
         answers += [m.code for m in read_frames(sock, FrameReader(), 1, timeout=10) if isinstance(m, Error)]
         sock.close()
-    results.put(answers)
+    report(answers)
     partial = (MAX_FRAME - 1).to_bytes(4, "big") + bytes(MAX_FRAME - 2)
     socks = []
     for _ in range(60):
@@ -102,7 +107,7 @@ def attack(socket_path: str, results) -> None:
         except OSError:
             pass
         socks.append(sock)
-    results.put("done")
+    report("done")
     time.sleep(1.0)  # held open while the test reads the agent's RSS
     for sock in socks:
         sock.close()
@@ -113,23 +118,19 @@ def test_attacks_before_authentication_neither_stall_the_agent_nor_grow_it(agent
     monitor's pings must stay under 100 ms through a whole run. A stall the attack causes shows
     in every run (the unbounded hello cost 1.4 s each time); this shared test machine alone
     sometimes delays a process by more than 100 ms, which one run of three does not meet."""
-    import multiprocessing
-
     process = psutil.Process(agent.proc.pid)
-    ctx = multiprocessing.get_context("spawn")
     worst = []
     for _ in range(3):
         rss_before = process.memory_info().rss
         monitor = Monitor(agent)
         time.sleep(0.3)
-        results = ctx.Queue()
-        attacker = ctx.Process(target=attack, args=(str(agent.socket), results), daemon=True)
-        attacker.start()
-        answers = results.get(timeout=60)
-        assert results.get(timeout=60) == "done"
+        attacker = subprocess.Popen([sys.executable, __file__, str(agent.socket)], stdout=subprocess.PIPE, text=True,
+                                    env={**os.environ, "PYTHONPATH": str(Path(__file__).parent.parent)})
+        answers = json.loads(attacker.stdout.readline())
+        assert json.loads(attacker.stdout.readline()) == "done"
         time.sleep(0.5)
         rss_after = process.memory_info().rss
-        attacker.join(30)
+        assert attacker.wait(30) == 0
         rtts = monitor.stop()
         assert len(rtts) > 20
         assert rss_after - rss_before < 50 * 2**20, f"RSS grew {(rss_after - rss_before) / 2**20:.0f} MB"
@@ -192,3 +193,7 @@ def test_a_moving_command_older_than_the_deadman_is_not_applied_a_stop_always_is
     observer = agent.link()
     assert observer.wait_online() and wait_for(lambda: "telemetry" in observer.latest)
     assert wait_for(lambda: observer.latest["telemetry"].payload["velocity"]["v"] == 0.0, 1)
+
+
+if __name__ == "__main__":  # the attacker process of the first test
+    attack(sys.argv[1], lambda item: print(json.dumps(item), flush=True))
