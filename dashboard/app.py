@@ -86,12 +86,12 @@ def create_app(config: Config | None = None) -> Flask:
 
 def _robots(config: Config, st: DashboardState):
     """Links to the configured robot agents; they connect in the background once started."""
-    from .robots.registry import Robots, read_token
+    from .robots.registry import Robots
 
     def changed(link):  # tell every open shell about online/offline (no pose: that would keep telemetry coming)
         st.socketio.emit("robots", st.robots.statuses(with_pose=False), namespace="/")
 
-    return Robots(config.robots, read_token(config.robot_token_file), on_change=changed, tls_ca=config.robot_tls_ca)
+    return Robots.from_config(config, on_change=changed)
 
 
 def _load_packages(config: Config, known_roles: list[str]) -> Registry:

@@ -114,7 +114,7 @@ def main():
 @click.option("--safe-mode", is_flag=True, default=None, help="Load bundled packages only")
 @click.option("--public-url", default=None, help="Base URL people use, for printed links")
 @click.option("--log-level", type=click.Choice(["debug", "info", "warning", "error"]), default=None)
-@click.option("--robot", "robots", multiple=True, metavar="unix:PATH|tcp:HOST:PORT[,more]",
+@click.option("--robot", "robots", multiple=True, metavar="unix:PATH|tcp:HOST:PORT|tls:HOST:PORT[,more]",
               help="Robot agent(s) to connect to (repeatable or comma-separated)")
 @click.option("--robot-token-file", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="File with the robot link token")

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, InitSettingsSource, SettingsConfigDict
 
 SETTINGS_FILE = "settings.toml"
@@ -41,6 +41,23 @@ class ProxyFixConfig(BaseModel):
     @property
     def enabled(self) -> bool:
         return any((self.x_for, self.x_proto, self.x_host, self.x_port, self.x_prefix))
+
+
+class RobotLinkSettings(BaseModel):
+    """How to reach one robot across a network: whom to trust, and its own token."""
+
+    model_config = ConfigDict(extra="forbid")
+    fingerprint: str | None = Field(None, description="Pinned SHA-256 fingerprint of the agent's certificate")
+    ca_file: Path | None = Field(None, description="CA that signs the agent's certificate (instead of robot_tls_ca)")
+    server_name: str | None = Field(None, description="Name the CA-signed certificate must carry; default the host")
+    token_file: Path | None = Field(None, description="This robot's link token (instead of robot_token_file)")
+
+    @field_validator("fingerprint")
+    @classmethod
+    def _canonical(cls, value: str | None) -> str | None:
+        from robot_link.tls import normalize
+
+        return None if value is None else normalize(value)
 
 
 class Config(BaseSettings):
@@ -70,7 +87,27 @@ class Config(BaseSettings):
     robots: list[str] = Field(default_factory=list, description="Robot agent link addresses")
     robot_token_file: Path | None = None
     robot_tls_ca: Path | None = Field(None, description="CA certificate: TCP robot links use TLS and verify the agent")
+    robot_links: dict[str, RobotLinkSettings] = Field(
+        default_factory=dict, description="Per-robot link settings, keyed by the robot's address")
     log_level: Literal["debug", "info", "warning", "error"] = "info"
+
+    @model_validator(mode="after")
+    def _robots_are_reachable(self) -> "Config":
+        from robot_link.addresses import parse_connect
+
+        for address in self.robots:
+            try:
+                kind, _, tls = parse_connect(address)
+            except ValueError as exc:
+                raise ValueError(f"robots: {exc}") from None
+            link = self.robot_links.get(address, RobotLinkSettings())
+            if tls and not (link.fingerprint or link.ca_file or self.robot_tls_ca):
+                raise ValueError(f"robots: {address} uses TLS but nothing says which certificate to trust: "
+                                 f"set robot_links.\"{address}\".fingerprint (or .ca_file) or robot_tls_ca")
+            if not (link.token_file or self.robot_token_file):
+                raise ValueError(f"robots: {address} has no link token: set robot_token_file "
+                                 f"or robot_links.\"{address}\".token_file")
+        return self
 
     @property
     def settings_file(self) -> Path:

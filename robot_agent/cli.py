@@ -12,6 +12,7 @@ from pathlib import Path
 
 from .backends.base import CAMERA_STREAM
 from .safety import Limits
+from robot_link.tls import certificate_fingerprint
 from robot_link.tokens import read_or_create
 
 
@@ -113,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError("--tls-cert and --tls-key go together")
             tls = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
             tls.load_cert_chain(args.tls_cert, args.tls_key)
+            print(f"robot-agent: TLS certificate {certificate_fingerprint(args.tls_cert)} (pin it on the dashboard)",
+                  flush=True)
         backend = make_backend(args)
     except (ValueError, OSError) as exc:
         print(f"robot-agent: {exc}", file=sys.stderr)
@@ -161,6 +164,8 @@ def main_lab(args) -> int:
                 raise ValueError("--tls-cert and --tls-key go together")
             tls = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
             tls.load_cert_chain(args.tls_cert, args.tls_key)
+            print(f"robot-agent: TLS certificate {certificate_fingerprint(args.tls_cert)} (pin it on the dashboard)",
+                  flush=True)
         backends = make_sim_backends(args, names)
     except (ValueError, OSError) as exc:
         print(f"robot-agent: {exc}", file=sys.stderr)

@@ -20,10 +20,12 @@ import time
 from collections import deque
 from typing import Any, Callable
 
-from robot_link.addresses import parse_listen
+from robot_link.addresses import parse_connect
 from robot_link.protocol import (VERSION, Call, ClearEStop, Data, Drive, DriveAck, EStop, Error, Event, FrameReader,
                                  Hello, Ping, Pong, ProtocolError, Reply, Subscribe, Unsubscribe, Welcome,
                                  decode_body, encode)
+
+from .tls import CertificateRefused, Trust
 
 log = logging.getLogger("dashboard.robots")
 PING_PERIOD = 1.0
@@ -40,9 +42,14 @@ class LinkError(Exception):
 
 class RobotLink:
     def __init__(self, address: str, token: str, client_name: str = "dashboard",
-                 tls: ssl.SSLContext | None = None, on_change: Callable[["RobotLink"], None] | None = None):
-        self.address, self.token, self.client_name, self.tls = address, token, client_name, tls
-        self.kind, self.where = parse_listen(address)
+                 tls: ssl.SSLContext | None = None, on_change: Callable[["RobotLink"], None] | None = None,
+                 trust: Trust | None = None):
+        """``trust`` (a pinned certificate and/or a CA) or a ready ``tls`` context: the link uses
+        TLS; a ``tls:`` address needs one of them."""
+        self.address, self.token, self.client_name, self.tls, self.trust = address, token, client_name, tls, trust
+        self.kind, self.where, needs_tls = parse_connect(address)
+        if needs_tls and tls is None and trust is None:
+            raise ValueError(f"{address}: a tls: robot needs a pinned fingerprint or a CA to trust")
         self.on_change = on_change or (lambda link: None)
         self.description: dict[str, Any] = {}
         self.online = False
@@ -243,8 +250,11 @@ class RobotLink:
                 self._connect()
                 attempt = 0
                 self._serve()
-            except (OSError, LinkError, ProtocolError, ssl.SSLError) as exc:
-                self.last_error = str(exc) or type(exc).__name__
+            except (OSError, LinkError, ProtocolError, ssl.SSLError, CertificateRefused) as exc:
+                error = str(exc) or type(exc).__name__
+                if isinstance(exc, CertificateRefused) and error != self.last_error:
+                    log.error("robot %s: %s", self.address, error)  # once, not at every retry
+                self.last_error = error
             finally:
                 was_online = self.online
                 self.online = False
@@ -269,7 +279,9 @@ class RobotLink:
         else:
             sock = socket.create_connection(self.where, timeout=5)
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            if self.tls is not None:
+            if self.trust is not None:
+                sock = self.trust.wrap(sock, self.where[0], self.address)
+            elif self.tls is not None:
                 sock = self.tls.wrap_socket(sock, server_hostname=self.where[0])
         self._sock = sock
         sock.sendall(encode(Hello(version=VERSION, token=self.token, client=self.client_name)))

@@ -1,0 +1,140 @@
+"""Robot links across a network: TLS with a pinned certificate or a lab CA, and a token per
+robot. Real agents on 127.0.0.1 with certificates made in the test."""
+
+import datetime
+import ipaddress
+
+import pytest
+from cryptography import x509
+from cryptography.hazmat.primitives import hashes, serialization
+from cryptography.hazmat.primitives.asymmetric import ec
+from cryptography.x509.oid import NameOID
+from helpers import wait_for
+from servers import AgentProcess, free_port
+
+from robot_link.tls import certificate_fingerprint
+
+
+def _name(common: str) -> x509.Name:
+    return x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common)])
+
+
+def make_certificate(folder, stem, issuer=None, ca=False):
+    """A key and certificate for 127.0.0.1 (self-signed, or signed by ``issuer`` = (cert, key))."""
+    key = ec.generate_private_key(ec.SECP256R1())
+    now = datetime.datetime.now(datetime.timezone.utc)
+    issuer_cert, issuer_key = issuer or (None, key)
+    builder = (x509.CertificateBuilder().subject_name(_name(stem))
+               .issuer_name(issuer_cert.subject if issuer_cert else _name(stem))
+               .public_key(key.public_key()).serial_number(x509.random_serial_number())
+               .not_valid_before(now - datetime.timedelta(minutes=5)).not_valid_after(now + datetime.timedelta(days=1))
+               .add_extension(x509.BasicConstraints(ca=ca, path_length=None), critical=True))
+    if not ca:
+        builder = builder.add_extension(x509.SubjectAlternativeName([x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]),
+                                        critical=False)
+    cert = builder.sign(issuer_key, hashes.SHA256())
+    cert_file, key_file = folder / f"{stem}.crt", folder / f"{stem}.key"
+    cert_file.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    key_file.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                           serialization.NoEncryption()))
+    return cert, key, cert_file, key_file
+
+
+@pytest.fixture
+def tls_agent(tmp_path):
+    """A real agent serving TLS on 127.0.0.1 with a certificate signed by a lab CA."""
+    ca_cert, ca_key, ca_file, _ = make_certificate(tmp_path, "lab-ca", ca=True)
+    _, _, cert_file, key_file = make_certificate(tmp_path, "robot", issuer=(ca_cert, ca_key))
+    port = free_port()
+    proc = AgentProcess(tmp_path / "agent", "--listen", f"tcp:127.0.0.1:{port}", "--tls-cert", str(cert_file),
+                        "--tls-key", str(key_file))
+    proc.tls_address, proc.cert_file, proc.ca_file = f"tls:127.0.0.1:{port}", cert_file, ca_file
+    yield proc
+    proc.stop()
+
+
+@pytest.fixture
+def linked(make_app, accounts_for):
+    """The dashboard app for some robot configuration, its robots started (stopped after)."""
+    started = []
+
+    def _make(**config):
+        app = make_app(**config)
+        st = app.extensions["robot_dashboard"]
+        st.robots.start()
+        started.append(st.robots)
+        app.tokens = accounts_for(app)
+        return app, st.robots.links[0]
+
+    yield _make
+    for robots in started:
+        robots.stop()
+
+
+def listed_status(app) -> dict:
+    """The robot as the dashboard shows it (GET /api/robots, what the robots bar reads)."""
+    response = app.test_client().get("/api/robots", headers={"Authorization": f"Bearer {app.tokens['viewer']}"})
+    assert response.status_code == 200
+    return response.json[0]
+
+
+def test_agent_prints_the_fingerprint_to_pin(tls_agent):
+    fingerprint = certificate_fingerprint(tls_agent.cert_file)
+    assert any(f"TLS certificate {fingerprint}" in line for line in tls_agent.lines)
+
+
+def test_a_pinned_robot_connects_and_drives(tls_agent, linked):
+    fingerprint = certificate_fingerprint(tls_agent.cert_file).upper().replace("SHA256:", "")  # openssl's style
+    app, link = linked(robots=[tls_agent.tls_address],
+                       robot_links={tls_agent.tls_address: {"fingerprint": fingerprint,
+                                                            "token_file": str(tls_agent.token_file)}})
+    assert link.wait_online(10), link.last_error
+    seq = link.drive(0.3, 0.0)
+    ack = link.wait_ack(seq, 2)
+    assert ack is not None and ack.held is None and ack.v > 0
+    assert wait_for(lambda: link.wanted("telemetry") is not None)
+    assert listed_status(app)["status"] == "online"
+
+
+def test_a_robot_with_another_certificate_is_refused_and_the_dashboard_says_why(tmp_path, tls_agent, linked):
+    _, _, impostor_file, _ = make_certificate(tmp_path, "expected-robot")
+    expected = certificate_fingerprint(impostor_file)
+    app, link = linked(robots=[tls_agent.tls_address], robot_token_file=str(tls_agent.token_file),
+                       robot_links={tls_agent.tls_address: {"fingerprint": expected}})
+    assert wait_for(lambda: link.last_error is not None, timeout=5)
+    assert not link.online
+    shown = listed_status(app)
+    assert shown["status"] == "offline"
+    assert "does not match the pinned fingerprint" in shown["error"] and expected in shown["error"]
+    assert certificate_fingerprint(tls_agent.cert_file) in shown["error"]  # what the robot showed
+    # The token was never sent: the agent saw no hello at all (no session, no token refusal).
+    assert not [line for line in tls_agent.lines if "wrong token" in line or "connected from" in line]
+
+
+def test_a_robot_signed_by_the_lab_ca_connects(tls_agent, linked):
+    app, link = linked(robots=[tls_agent.tls_address], robot_token_file=str(tls_agent.token_file),
+                       robot_tls_ca=str(tls_agent.ca_file))
+    assert link.wait_online(10), link.last_error
+    assert link.call("describe")["name"] == "testbot"
+
+
+def test_a_robot_signed_by_another_ca_is_refused(tmp_path, tls_agent, linked):
+    _, _, other_ca, _ = make_certificate(tmp_path, "other-ca", ca=True)
+    app, link = linked(robots=[tls_agent.tls_address], robot_token_file=str(tls_agent.token_file),
+                       robot_links={tls_agent.tls_address: {"ca_file": str(other_ca)}})
+    assert wait_for(lambda: link.last_error is not None, timeout=5)
+    assert not link.online
+    error = listed_status(app)["error"]
+    assert f"is not trusted by the CA in {other_ca}" in error, error
+
+
+def test_a_wrong_token_is_refused(tmp_path, tls_agent, linked):
+    wrong = tmp_path / "wrong.token"
+    wrong.write_text("not-the-robots-token-0123456789\n")
+    app, link = linked(robots=[tls_agent.tls_address], robot_token_file=str(tls_agent.token_file),
+                       robot_links={tls_agent.tls_address: {"fingerprint": certificate_fingerprint(tls_agent.cert_file),
+                                                            "token_file": str(wrong)}})  # the per-robot file wins
+    assert wait_for(lambda: link.last_error is not None, timeout=5)
+    assert not link.online
+    assert "refused by the agent: auth" in listed_status(app)["error"]
+    assert wait_for(lambda: any("wrong token" in line for line in tls_agent.lines))
