@@ -1,6 +1,7 @@
 """Duckietown maps, lane geometry and lane-following metrics, from the map alone.
 
-A pure library (numpy and PyYAML only), shared by the simulator and the Autolab console:
+A pure library (numpy and PyYAML only), used by the Autolab console (the simulator still has its
+own map reader in robot_agent/backends/sim/world.py):
 
 - ``load_map`` / ``parse_map``: gd1 map files (tiles, orientations, tile size, start poses);
 - ``DuckietownMap.lanes``: the right-hand lanes of every drivable tile as SE(2) arcs;
