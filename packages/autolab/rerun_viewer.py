@@ -16,11 +16,11 @@ import threading
 import time
 from pathlib import Path
 
-from flask import Blueprint, Response, abort, request
+from flask import Blueprint, Response, request
 
 import rerun_cli  # the rerun-sdk wheel's binary, the viewer of the SDK's own version
 
-from dashboard.api import require
+from dashboard.api import NotFound, Unavailable, require
 
 BINARY = Path(rerun_cli.__file__).parent / "rerun"
 PASSED_HEADERS = ("content-type", "content-length", "cache-control", "etag", "last-modified", "content-encoding")
@@ -119,20 +119,22 @@ def create_mount(viewer: Viewer, permission: str) -> Blueprint:
     @require(permission)
     def viewer_files(subpath: str):
         if ".." in subpath.split("/"):
-            abort(404)
+            raise NotFound(f"no viewer file {subpath!r}")
         try:
             port = viewer.ensure()
         except (RuntimeError, OSError) as exc:
-            return Response(f"the recording viewer is not available: {exc}", status=503, mimetype="text/plain")
+            raise Unavailable(f"the recording viewer is not available: {exc}") from exc
         conn = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
         try:
             conn.request(request.method, "/" + subpath)  # the viewer's own files only: no query, no cookies
             upstream = conn.getresponse()
             body = upstream.read()
         except (OSError, http.client.HTTPException) as exc:
-            return Response(f"the recording viewer does not answer: {exc}", status=502, mimetype="text/plain")
+            raise Unavailable(f"the recording viewer does not answer: {exc}") from exc
         finally:
             conn.close()
+        if upstream.status == 404:
+            raise NotFound(f"no viewer file {subpath!r}")
         headers = [(k, v) for k, v in upstream.getheaders() if k.lower() in PASSED_HEADERS]
         return Response(body if request.method == "GET" else b"", status=upstream.status, headers=headers)
 
