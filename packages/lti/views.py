@@ -15,7 +15,7 @@ from pydantic import Field
 from dashboard.api import (ApiBlueprint, ApiModel, Forbidden, allow_framing_from, cross_site_form, current_principal,
                            external_credential, external_url, public)
 
-from .launch import CLAIM, DEEP_LINKING, DL_CLAIM, LaunchRefused, deep_linking_response
+from .launch import AGS_CLAIM, CLAIM, DEEP_LINKING, DL_CLAIM, LaunchRefused, deep_linking_response
 from .tool import CREDENTIAL_TTL_S, DEEP_LINK_TTL_S, WINDOW_CODE_TTL_S, Tool, origin_of
 
 AUTHOR_ROLES = ("#Instructor", "#ContentDeveloper", "#Administrator")
@@ -92,7 +92,7 @@ def create_mount(tool: Tool) -> Blueprint:
                 tool, f"the course links to no exercise of this dashboard ({target or 'no target link'})", 404)
         learner = tool.learner(platform, claims)
         launch_id = tool.store.add_launch(platform["id"], learner["name"], str(claims["sub"]), exercise_id,
-                                          claims.get("https://purl.imsglobal.org/spec/lti-ags/claim/endpoint") or {})
+                                          claims.get(AGS_CLAIM) or {})
         return _exercise_page(tool, launch_id, learner["name"], tool.frame_origins(platform), window=False)
 
     @bp.route("/deep-link", methods=["POST"])
