@@ -41,7 +41,7 @@ class JwksCache:
             raise LaunchRefused(f"the launch is not signed by a key of the platform: {exc}") from exc
 
 
-def validate(id_token: str, platform: dict, nonce: str, jwks: JwksCache, now: float | None = None) -> dict:
+def validate(id_token: str, platform: dict, nonce: str, jwks: JwksCache) -> dict:
     """The launch's claims, or ``LaunchRefused``."""
     key = jwks.signing_key(platform["jwks_url"], id_token)
     try:
