@@ -1,0 +1,181 @@
+"""Idle memory of the robot-side processes: the dashboard with one viewer, the simulated
+agent, and the ROS-backed agent (issue 18: dashboard <= 80 MiB, ROS agent <= 60 MiB).
+
+Starts everything on loopback / Unix sockets, lets it settle, then samples VmRSS (and PSS,
+which shares libraries fairly) once a second. The viewer is real Chromium (Debian's) on the
+home page, logged in. The ROS agent runs inside scripts/netns-run (needs root and rclpy).
+
+    .venv/bin/python bench/footprint.py [--settle 15] [--samples 10] [--no-ros]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+BIN = Path(sys.executable).parent
+PASSWORD = "footprint-bench-password-1"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def memory_mib(pid: int) -> tuple[float, float]:
+    """(RSS, PSS) of one process in MiB."""
+    values = {}
+    for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines()[1:]:
+        key, _, rest = line.partition(":")
+        values[key] = int(rest.split()[0])
+    return values["Rss"] / 1024, values["Pss"] / 1024
+
+
+def sample(pid: int, settle: float, samples: int) -> dict:
+    time.sleep(settle)
+    rss, pss = [], []
+    for _ in range(samples):
+        r, p = memory_mib(pid)
+        rss.append(r)
+        pss.append(p)
+        time.sleep(1)
+    return {"rss_mib": round(statistics.median(rss), 1), "rss_max_mib": round(max(rss), 1),
+            "pss_mib": round(statistics.median(pss), 1)}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Proc:
+    """A child in its own process group, its output kept for waiting on and for errors."""
+
+    def __init__(self, argv: list[str], env: dict | None = None, ready: str | None = None, timeout: float = 30):
+        self.lines: list[str] = []
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     start_new_session=True, env={**os.environ, **(env or {})})
+        threading.Thread(target=lambda: [self.lines.append(l.rstrip()) for l in self.proc.stdout], daemon=True).start()
+        deadline = time.time() + timeout
+        while ready and not any(ready in line for line in list(self.lines)):
+            if self.proc.poll() is not None or time.time() > deadline:
+                self.stop()
+                raise RuntimeError(f"{argv[0]} did not start:\n" + "\n".join(self.lines[-30:]))
+            time.sleep(0.05)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+
+
+def sim_agent(folder: Path) -> Proc:
+    return Proc([str(BIN / "robot-agent"), "--backend", "sim", "--robot", "duckiebot", "--listen",
+                 f"unix:{folder / 'agent.sock'}", "--token-file", str(folder / "agent.token")], ready=" ready on ")
+
+
+def dashboard_with_viewer(folder: Path, agent_folder: Path, settle: float, samples: int, env: dict) -> dict:
+    import requests
+    from playwright.sync_api import sync_playwright
+
+    data, port = folder / "data", free_port()
+    url = f"http://127.0.0.1:{port}"
+    server = Proc([str(BIN / "dashboard"), "serve", "--data-dir", str(data), "--port", str(port),
+                   "--robot", f"unix:{agent_folder / 'agent.sock'}", "--robot-token-file",
+                   str(agent_folder / "agent.token")], env=env, ready="listening on")
+    try:
+        subprocess.run([str(BIN / "dashboard"), "users", "add", "viewer", "--role", "viewer", "--data-dir", str(data)],
+                       input=PASSWORD + "\n", text=True, check=True, capture_output=True)
+        assert requests.get(url + "/healthz", timeout=5).ok
+        at_start = memory_mib(server.pid)[0]
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=shutil.which("chromium") or "/usr/bin/chromium",
+                                        args=CHROMIUM_ARGS)
+            page = browser.new_page()
+            page.goto(url + "/login")
+            page.fill('input[name="username"]', "viewer")
+            page.fill('input[name="password"]', PASSWORD)
+            page.click('button[type="submit"]')
+            page.wait_for_url(url + "/")
+            result = sample(server.pid, settle, samples)
+            browser.close()
+        packages = requests.get(url + "/healthz", timeout=5).json().get("packages_active")
+        return {**result, "rss_at_start_mib": round(at_start, 1), "packages_active": packages}
+    finally:
+        server.stop()
+
+
+def ros_agent(folder: Path, settle: float, samples: int) -> dict:
+    """The ROS-backed agent in a private network namespace, with one link client connected."""
+    sys.path.insert(0, str(ROOT))
+    from dashboard.robots.link import RobotLink
+
+    env = {"ROS_DOMAIN_ID": "42", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": "127.0.0.1"}
+    sock, token = folder / "ros.sock", folder / "ros.token"
+    agent = Proc([str(ROOT / "scripts" / "netns-run"), str(BIN / "robot-agent"), "--backend", "ros", "--robot", "duck",
+                  "--listen", f"unix:{sock}", "--token-file", str(token)], env=env, ready=" ready on ", timeout=60)
+    link = RobotLink(f"unix:{sock}", token.read_text().strip(), "footprint-bench")
+    try:
+        link.subscribe("telemetry")
+        link.start()
+        if not link.wait_online(15):
+            raise RuntimeError(f"the ROS agent did not answer: {link.last_error}")
+        return sample(agent.pid, settle, samples)
+    finally:
+        link.stop()
+        agent.stop()
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--settle", type=float, default=15, help="seconds idle before sampling")
+    parser.add_argument("--samples", type=int, default=10, help="one per second")
+    parser.add_argument("--no-ros", action="store_true", help="skip the ROS-backed agent")
+    args = parser.parse_args()
+    results = {}
+    with tempfile.TemporaryDirectory(prefix="footprint-") as tmp:
+        tmp = Path(tmp)
+        (tmp / "agent").mkdir()
+        agent = sim_agent(tmp / "agent")
+        try:
+            results["sim agent, idle (no client)"] = sample(agent.pid, args.settle, args.samples)
+            variants = {"dashboard, all bundled packages, one viewer": {},
+                        "dashboard without autolab, one viewer": {"DASHBOARD_DISABLED_PACKAGES": '["autolab"]'}}
+            for k, (name, env) in enumerate(variants.items()):
+                results[name] = dashboard_with_viewer(tmp / f"dash{k}", tmp / "agent", args.settle, args.samples, env)
+            results["sim agent, dashboard linked"] = sample(agent.pid, 0, args.samples)
+        finally:
+            agent.stop()
+        if not args.no_ros:
+            if os.geteuid() != 0:
+                results["ros agent"] = {"skipped": "needs root for scripts/netns-run"}
+            else:
+                results["ros agent, one link client"] = ros_agent(tmp, args.settle, args.samples)
+    print(json.dumps(results, indent=2))
+    print("\n| process | RSS median (MiB) | RSS max | PSS |\n|---|---|---|---|")
+    for name, r in results.items():
+        if "rss_mib" in r:
+            print(f"| {name} | {r['rss_mib']} | {r['rss_max_mib']} | {r['pss_mib']} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
