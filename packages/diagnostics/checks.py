@@ -13,12 +13,48 @@ def grade(value, warn, fail, higher_is_worse=True) -> str:
     return "fail" if worse(value, fail) else "warn" if worse(value, warn) else "ok"
 
 
-def evaluate(settings, dashboard: dict, robots: list[dict], cameras: list[dict], illumination: list[dict]) -> list[dict]:
+class Hysteresis:
+    """A check's shown status changes only after the new status held for ``hold_s`` (every
+    evaluation in that time said so), so a value near a threshold does not flap. Leaving
+    "unknown" (the first data arrived) is shown at once."""
+
+    def __init__(self, hold_s, clock=time.monotonic):
+        self.hold_s = hold_s  # a number, or a callable returning one (the live setting)
+        self.clock = clock
+        self._shown: dict[str, str] = {}
+        self._pending: dict[str, tuple[str, float]] = {}  # check id -> (new status, since)
+
+    def apply(self, results: list[dict]) -> list[dict]:
+        now = self.clock()
+        hold = self.hold_s() if callable(self.hold_s) else self.hold_s
+        for c in results:
+            cid, measured = c["id"], c["status"]
+            shown = self._shown.get(cid)
+            if shown is None or shown == "unknown" or measured == shown:
+                self._shown[cid] = measured
+                self._pending.pop(cid, None)
+                continue
+            status, since = self._pending.get(cid, (None, now))
+            if status != measured:
+                since = now
+                self._pending[cid] = (measured, now)
+            if now - since >= hold:
+                self._shown[cid] = measured
+                self._pending.pop(cid, None)
+            else:
+                c["status"] = shown
+                c["message"] = (f"{c['message']}; " if c["message"] else "") + f"now {measured}, shown after {hold:g} s"
+        return results
+
+
+def evaluate(settings, dashboard: dict, robots: list[dict], cameras: list[dict], illumination: list[dict],
+             process_cpu: float | None = None, pid: int | None = None) -> list[dict]:
     s = settings
     host = dashboard["host"]
     out = [
-        {"id": "dashboard.cpu", "name": "Dashboard CPU", "value": host["cpu"]["percent"],
-         "status": grade(host["cpu"]["percent"], 85, 97), "message": "percent of all cores"},
+        {"id": "dashboard.cpu", "name": "Dashboard process CPU", "value": process_cpu,
+         "status": grade(process_cpu, 85, 97),
+         "message": f"percent of one core used by the dashboard process (pid {pid}), not the whole host"},
         {"id": "dashboard.disk", "name": "Dashboard disk", "value": host["disk"]["percent"],
          "status": grade(host["disk"]["percent"], 90, 97), "message": "percent used of /"},
     ]

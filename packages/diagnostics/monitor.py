@@ -9,12 +9,12 @@ import threading
 import time
 from collections import deque
 
-import psutil
 from sqlalchemy import text
 
 from dashboard.api import server_health
 
 from . import checks, illumination
+from .cpu import ProcessCpu
 from .health import robot_health
 
 HISTORY_POINTS = 600  # ten minutes at one point per second
@@ -49,6 +49,8 @@ class Monitor:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_demand = time.monotonic()
+        self.cpu = ProcessCpu()
+        self.hysteresis = checks.Hysteresis(lambda: self.settings.check_hold_s)
 
     @property
     def settings(self):
@@ -95,7 +97,7 @@ class Monitor:
 
     # -- history ----------------------------------------------------------------------------
     def record_point(self) -> dict:
-        values: dict[str, float | None] = {"dashboard.cpu": psutil.cpu_percent(None)}
+        values: dict[str, float | None] = {"dashboard.cpu": self.cpu.percent()}
         robots = self.pkg.robots
         for link in robots.links if robots else []:
             rtts = list(link.rtts)
@@ -125,8 +127,9 @@ class Monitor:
     # -- checks and the event log ----------------------------------------------------------
     def evaluate(self) -> list[dict]:
         self.robots = robot_health(self.pkg.robots)
-        result = checks.evaluate(self.settings, server_health(), self.robots,
-                                 self.camera_states(), self.illumination_report())
+        result = self.hysteresis.apply(checks.evaluate(
+            self.settings, server_health(), self.robots, self.camera_states(), self.illumination_report(),
+            process_cpu=self.cpu.percent(), pid=self.cpu.pid))
         # An event when a check's status changes, or its verdict (unstable -> too_dark).
         state = lambda c: (c["status"], c["value"] if isinstance(c["value"], str) else None)  # noqa: E731
         previous = {c["id"]: c for c in self.current}

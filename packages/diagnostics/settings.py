@@ -37,6 +37,8 @@ class Settings(BaseModel):
     battery_warn_pct: float = Field(20, ge=0, le=100, title="Battery warning below (%)")
     battery_fail_pct: float = Field(10, ge=0, le=100, title="Battery alert below (%)")
     check_interval_s: float = Field(2.0, ge=0.5, le=60, title="Seconds between check evaluations")
+    check_hold_s: float = Field(6.0, ge=0, le=600,
+                                title="A check changes state only after the new state held this long (s)")
 
     def thresholds_for(self, camera: str) -> illumination.Thresholds:
         base = {"dark_mean": self.dark_mean, "bright_mean": self.bright_mean, "max_under": self.max_under,
