@@ -67,8 +67,3 @@ def log(q: Pose) -> Twist:
     det = a * a + b * b
     return Twist((a * q.x + b * q.y) / det, (-b * q.x + a * q.y) / det, q.theta)
 
-
-def interpolate(q0: Pose, q1: Pose, a: float) -> Pose:
-    """The SE(2) geodesic from ``q0`` (a = 0) to ``q1`` (a = 1)."""
-    v = log(relative(q0, q1))
-    return compose(q0, exp(Twist(a * v.vx, a * v.vy, a * v.omega)))
