@@ -43,14 +43,13 @@ def check_new_account(name: str, password: str) -> None:
         raise UserError(str(exc)) from exc
 
 
-def create_user(db: Database, name: str, password: str, role: str, display_name: str = "") -> dict:
+def _check_name_and_role(db: Database, name: str, role: str) -> None:
     validate_name(name)
     if not roles.role_exists(db, role):
         raise UserError(f"no role {role!r}")
-    try:
-        password_hash = passwords.hash_password(password, (name,))
-    except passwords.PasswordPolicyError as exc:
-        raise UserError(str(exc)) from exc
+
+
+def _insert_user(db: Database, name: str, role: str, display_name: str, password_hash: str) -> dict:
     with db.transaction() as conn:
         if conn.execute(select(users.c.id).where(users.c.name == name)).first():
             raise UserError(f"user {name!r} already exists")
@@ -59,6 +58,15 @@ def create_user(db: Database, name: str, password: str, role: str, display_name:
             role=role, created_at=now(),
         ))
     return get_user(db, name)
+
+
+def create_user(db: Database, name: str, password: str, role: str, display_name: str = "") -> dict:
+    _check_name_and_role(db, name, role)
+    try:
+        password_hash = passwords.hash_password(password, (name,))
+    except passwords.PasswordPolicyError as exc:
+        raise UserError(str(exc)) from exc
+    return _insert_user(db, name, role, display_name, password_hash)
 
 
 def get_user(db: Database, name: str) -> dict | None:
@@ -138,15 +146,8 @@ NO_PASSWORD = "!"  # never a valid hash: the account exists but cannot log in wi
 
 def create_external_user(db: Database, name: str, role: str, display_name: str = "") -> dict:
     """An account whose person is authenticated elsewhere (an LTI platform): no password."""
-    validate_name(name)
-    if not roles.role_exists(db, role):
-        raise UserError(f"no role {role!r}")
-    with db.transaction() as conn:
-        if conn.execute(select(users.c.id).where(users.c.name == name)).first():
-            raise UserError(f"user {name!r} already exists")
-        conn.execute(insert(users).values(name=name, display_name=(display_name or "")[:128],
-                                          password_hash=NO_PASSWORD, role=role, created_at=now()))
-    return get_user(db, name)
+    _check_name_and_role(db, name, role)
+    return _insert_user(db, name, role, display_name, NO_PASSWORD)
 
 
 def is_external(db: Database, name: str) -> bool:
