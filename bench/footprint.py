@@ -40,6 +40,16 @@ def memory_mib(pid: int) -> tuple[float, float]:
     return values["Rss"] / 1024, values["Pss"] / 1024
 
 
+HEAVY = {"numpy": "/numpy/", "OpenCV": "/cv2/", "rerun": "/rerun_bindings/", "cryptography": "/cryptography/",
+         "rclpy": "/rclpy/"}
+
+
+def heavy_loaded(pid: int) -> list[str]:
+    """Which heavy native libraries the process has mapped (imported at some point)."""
+    maps = Path(f"/proc/{pid}/maps").read_text()
+    return [name for name, marker in HEAVY.items() if marker in maps]
+
+
 def sample(pid: int, settle: float, samples: int) -> dict:
     time.sleep(settle)
     rss, pss = [], []
@@ -49,7 +59,7 @@ def sample(pid: int, settle: float, samples: int) -> dict:
         pss.append(p)
         time.sleep(1)
     return {"rss_mib": round(statistics.median(rss), 1), "rss_max_mib": round(max(rss), 1),
-            "pss_mib": round(statistics.median(pss), 1)}
+            "pss_mib": round(statistics.median(pss), 1), "loaded": heavy_loaded(pid)}
 
 
 def free_port() -> int:
@@ -158,7 +168,9 @@ def main() -> int:
         try:
             results["sim agent, idle (no client)"] = sample(agent.pid, args.settle, args.samples)
             variants = {"dashboard, all bundled packages, one viewer": {},
-                        "dashboard without autolab, one viewer": {"DASHBOARD_DISABLED_PACKAGES": '["autolab"]'}}
+                        "dashboard without autolab, one viewer": {"DASHBOARD_DISABLED_PACKAGES": '["autolab"]'},
+                        "dashboard without autolab and diagnostics, one viewer":
+                            {"DASHBOARD_DISABLED_PACKAGES": '["autolab", "diagnostics"]'}}
             for k, (name, env) in enumerate(variants.items()):
                 results[name] = dashboard_with_viewer(tmp / f"dash{k}", tmp / "agent", args.settle, args.samples, env)
             results["sim agent, dashboard linked"] = sample(agent.pid, 0, args.samples)
@@ -170,10 +182,10 @@ def main() -> int:
             else:
                 results["ros agent, one link client"] = ros_agent(tmp, args.settle, args.samples)
     print(json.dumps(results, indent=2))
-    print("\n| process | RSS median (MiB) | RSS max | PSS |\n|---|---|---|---|")
+    print("\n| process | RSS median (MiB) | RSS max | PSS | heavy libraries loaded |\n|---|---|---|---|---|")
     for name, r in results.items():
         if "rss_mib" in r:
-            print(f"| {name} | {r['rss_mib']} | {r['rss_max_mib']} | {r['pss_mib']} |")
+            print(f"| {name} | {r['rss_mib']} | {r['rss_max_mib']} | {r['pss_mib']} | {', '.join(r['loaded']) or '-'} |")
     return 0
 
 

@@ -6,7 +6,6 @@ import json
 from flask_login import current_user as current_principal
 from robot_link.ratelimit import TokenBucket
 
-import duckietown_map as maps
 
 from . import __version__, admin
 from .auth.permissions import AccessDenied, check, public, require, require_dynamic
@@ -142,3 +141,13 @@ __all__ = [
     "realtime_connections", "require", "require_dynamic", "same_origin_only", "served_directly", "server_health",
     "socket_error", "socket_principal", "still_valid", "support_snapshot", "maps",
 ]
+
+
+def __getattr__(name: str):
+    """``maps`` (duckietown_map) on first use: it loads numpy, which a dashboard without the
+    Autolab console never needs (a robot's memory, issue 18)."""
+    if name == "maps":
+        import duckietown_map
+
+        return duckietown_map
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -4,9 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
-import numpy as np
-
 LIVE_S = 1.0  # a camera whose newest frame is older than this is "stale"
 
 
@@ -50,6 +47,9 @@ def ensure_subscribed(cam: Camera) -> None:
 
 def downscale(jpeg: bytes, width: int, quality: int = 70) -> bytes:
     """Only for clients that ask for a smaller stream: decode, resize, encode again."""
+    import cv2  # here, not at load: OpenCV and numpy cost a small robot's dashboard ~25 MiB
+    import numpy as np
+
     img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
     if img is None or img.shape[1] <= width:
         return jpeg

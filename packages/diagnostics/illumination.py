@@ -8,9 +8,10 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import cv2
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
 BINS = 32
 
@@ -37,6 +38,9 @@ class Sample:
 
 
 def analyse_jpeg(jpeg: bytes, stamp: float = 0.0, th: Thresholds = Thresholds()) -> Sample:
+    import cv2  # here, not at load: OpenCV and numpy cost a small robot's dashboard ~25 MiB
+    import numpy as np
+
     gray = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_REDUCED_GRAYSCALE_4)
     if gray is None:
         raise ValueError("not a decodable JPEG")
@@ -44,6 +48,9 @@ def analyse_jpeg(jpeg: bytes, stamp: float = 0.0, th: Thresholds = Thresholds())
 
 
 def analyse_gray(gray: np.ndarray, stamp: float = 0.0, th: Thresholds = Thresholds()) -> Sample:
+    import cv2
+    import numpy as np
+
     hist = cv2.calcHist([gray], [0], None, [256], [0, 256]).ravel()
     total = float(hist.sum()) or 1.0
     levels = np.arange(256, dtype=np.float64)
