@@ -217,7 +217,7 @@ class TeleopNamespace(PackageNamespace):
         finally:
             self._broadcast(robot)  # the driver sees the request, or everyone the new driver
         audit("teleop_acquire", robot)
-        return {"ok": True}
+        return {"ok": True, "state": self.teleop.state(robot, request.sid)}  # handled after any broadcast
 
     @require("teleop.drive")
     @for_robot
@@ -249,7 +249,7 @@ class TeleopNamespace(PackageNamespace):
         self.teleop.stop(robot)  # after the lease moved: no command of the previous driver follows
         audit("teleop_takeover", robot, previous=previous)
         self._broadcast(robot)
-        return {"ok": True, "previous": previous}
+        return {"ok": True, "previous": previous, "state": self.teleop.state(robot, request.sid)}
 
     @require("teleop.drive")
     @for_robot

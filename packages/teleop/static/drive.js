@@ -75,6 +75,8 @@
   const num = (x) => (typeof x === "number" ? x.toFixed(2) : "—");
   function show(ack) {
     if (ack && ack.ok === false) setHold(ack.error.message, true);
+    // events run concurrently on the server: a state event may have missed this connection
+    if (ack && ack.state) render(ack.state);
   }
   socket.on("connect", () => {
     state.connected = true;
