@@ -49,7 +49,7 @@ class MetricsView(BaseModel):
 
 
 class CompareQuery(BaseModel):
-    jobs: str = Field(pattern=r"^\d+(,\d+)*$", description="job ids, comma separated")
+    jobs: str = Field(pattern=r"^\d{1,12}(,\d{1,12})*$", max_length=700, description="job ids, comma separated")
     format: Literal["json", "csv"] = "json"
 
 

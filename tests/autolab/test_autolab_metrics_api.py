@@ -72,6 +72,7 @@ def test_repeatability_tables_over_jobs_as_json_and_csv(console, finished):
     assert float(rows[1][rows[0].index("mpd mean (m)")]) == pytest.approx(same[0]["metrics"]["mpd"]["mean"], rel=1e-5)
     assert console.api("GET", "/compare?jobs=9999").status_code == 404
     assert console.api("GET", "/compare?jobs=a,b").status_code == 422
+    assert console.api("GET", "/compare?jobs=" + "9" * 30).status_code == 422  # no id beyond what SQLite holds
 
 
 def test_anonymous_requests_to_the_results_are_refused(console, finished):
