@@ -195,7 +195,7 @@
         if (field.value in fields) {
           series.t.push(Date.now() / 1000);
           series.v.push(fields[field.value]);
-          if (!plot) plot = new window.uPlot({ width: 600, height: 160, scales: { x: { time: true } }, series: [{}, { label: field.value, stroke: COLORS[0] }] }, [series.t, series.v], document.getElementById("plot-echo"));
+          if (!plot) plot = new window.uPlot({ width: Math.max(280, document.getElementById("plot-echo").clientWidth || 600), height: 160, scales: { x: { time: true } }, series: [{}, { label: field.value, stroke: COLORS[0] }] }, [series.t, series.v], document.getElementById("plot-echo"));
           else plot.setData([series.t, series.v]);
         }
       } catch (err) { document.getElementById("echo-stats").textContent = err.message; }
