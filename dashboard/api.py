@@ -59,8 +59,10 @@ def support_snapshot() -> dict:
     st = state()
     config = st.config
     secrets = {st.secret_key}
-    if config.robot_token_file and config.robot_token_file.exists():
-        secrets.add(config.robot_token_file.read_text().strip())
+    token_files = [config.robot_token_file, *(link.token_file for link in config.robot_links.values())]
+    for token_file in token_files:  # the default robot token and each robot's own
+        if token_file and token_file.exists():
+            secrets.add(token_file.read_text().strip())
     ordered = sorted((s for s in secrets if len(s) >= 6), key=len, reverse=True)
 
     def redact(text: str, placeholder: str = "<redacted>") -> str:

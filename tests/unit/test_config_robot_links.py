@@ -46,3 +46,16 @@ def test_settings_file_per_robot_tables(tmp_path):
     assert config.robot_links["tls:r1:7000"].token_file == tmp_path / "r1.token"
     with pytest.raises(ConfigError, match="robot_links.tls:r1:7000.fringerprint"):
         load_config(tmp_path, robot_links={"tls:r1:7000": {"fringerprint": PIN}})
+
+
+def test_support_bundles_hide_every_robot_token(tmp_path, make_app):
+    from dashboard.api import support_snapshot
+
+    lab, own = tmp_path / "lab.token", tmp_path / "r1.token"
+    lab.write_text("lab-token-0123456789abcdef\n")
+    own.write_text("robot-one-token-0123456789\n")
+    app = make_app(robots=["unix:/nonexistent/r2.sock", "tls:127.0.0.1:9"], robot_token_file=str(lab),
+                   robot_links={"tls:127.0.0.1:9": {"fingerprint": PIN, "token_file": str(own)}})
+    with app.app_context():
+        redact = support_snapshot()["redact"]
+        assert redact("log: lab-token-0123456789abcdef robot-one-token-0123456789") == "log: <redacted> <redacted>"
