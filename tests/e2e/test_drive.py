@@ -95,10 +95,10 @@ def test_keyboard_driving_and_closing_the_page_stops_the_robot(stack, new_page):
     page.keyboard.down("KeyW")
     assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
     page.wait_for_timeout(500)
+    expect(page.locator("#acked")).to_contain_text("m/s")
     page.keyboard.up("KeyW")
     assert stack.wait(lambda: stack.speed() == 0.0, timeout=1)
     assert stack.state()["pose"]["x"] - start["x"] > 0.05  # heading east: forward is +x
-    expect(page.locator("#acked")).to_contain_text("m/s")
     expect(page.locator("#rtt")).to_contain_text("ms")
     page.keyboard.down("ArrowUp")
     assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
