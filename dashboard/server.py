@@ -13,6 +13,7 @@ from .app import create_app
 from .auth import setup_link
 from .config import Config
 from .state import EXTENSION
+from .web.access_log import AccessLogFilter
 
 log = logging.getLogger("dashboard")
 
@@ -53,6 +54,7 @@ def serve(config: Config) -> None:
         raise SystemExit(0)
 
     signal.signal(signal.SIGTERM, _stop)
+    logging.getLogger("werkzeug").addFilter(AccessLogFilter())  # no colour codes, polls once a minute
     st.robots.start()
     for link in st.robots.links:
         print(f"connecting to robot agent at {link.address}", flush=True)
