@@ -139,7 +139,7 @@
         el.className = "status robot";
         el.dataset.robot = r.name;
         el.dataset.state = r.status;
-        el.title = "Robot " + r.name + ": " + r.status;
+        el.title = "Robot " + r.name + ": " + r.status + (r.error ? " (" + r.error + ")" : "");  // why it is offline
         const dot = document.createElement("span");
         dot.className = "dot";
         const name = document.createElement("span");
