@@ -56,6 +56,12 @@ def create_shell_blueprint(limiter) -> Blueprint:
     def home():
         return render_template("home.html")
 
+    @bp.route("/api/docs")
+    @require("core.view")
+    def api_docs():
+        """The REST API reference, browsable (Swagger UI over /api/openapi.json)."""
+        return render_template("api_docs.html")
+
     @bp.route("/login", methods=["GET", "POST"])
     @public
     @limiter.limit(login_limit, methods=["POST"], deduct_when=failed)

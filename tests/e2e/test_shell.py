@@ -193,3 +193,21 @@ def test_embed_works_in_cross_origin_iframe_and_other_pages_are_refused(live_ser
         assert ours == []  # the course site's own missing favicon aside
     finally:
         httpd.shutdown()
+
+
+def test_the_api_reference_is_browsable_from_about(live_server, new_page):
+    server = live_server()
+    add_user(server, "reader", "viewer")
+    w = new_page()
+    page = w.page
+    ui_login(page, server, "reader")
+    page.goto(server.url + "/core/about")
+    page.click("#api-docs-link")
+    page.wait_for_url(server.url + "/api/docs")
+    expect(page.locator("#swagger-ui .opblock").first).to_be_visible(timeout=10_000)
+    assert page.locator("#swagger-ui .opblock").count() > 10  # every endpoint, not an empty shell
+    users = page.locator("#swagger-ui .opblock-summary-path", has_text="/api/core/users").first
+    expect(users).to_be_visible()
+    users.click()  # an operation opens with its description
+    expect(page.locator("#swagger-ui .opblock.is-open").first).to_be_visible()
+    assert w.errors == []  # no Content-Security-Policy violation, no script error
