@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
@@ -9,6 +10,12 @@ from pathlib import Path
 from .exercises import Exercise
 
 OUTPUT_LIMIT = 4000
+
+
+def check_environment(folder: Path) -> dict[str, str]:
+    """What a check sees: a PATH and the learner's folder as HOME, never the dashboard's own
+    environment (its secrets and settings), since the folder holds learner-written code."""
+    return {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(folder), "LANG": "C.UTF-8"}
 
 
 @dataclass
@@ -26,7 +33,7 @@ def run(exercise: Exercise, folder: Path) -> CheckResult:
     folder.mkdir(parents=True, exist_ok=True)
     try:
         done = subprocess.run(check.command, cwd=folder, capture_output=True, text=True, timeout=check.timeout_s,
-                              stdin=subprocess.DEVNULL)
+                              stdin=subprocess.DEVNULL, env=check_environment(folder))
     except subprocess.TimeoutExpired:
         return CheckResult(False, 0.0, grading.maximum, f"the check took longer than {check.timeout_s:g} s")
     except OSError as exc:
