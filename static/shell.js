@@ -90,6 +90,52 @@
     return err.message;
   }
 
+  // What a form changed, by label ("Maximum speed (m/s): 0.5 → 0.8"), for the confirmation.
+  function changes(form) {
+    const out = [];
+    for (const el of form.elements) {
+      if (!el.name || el.type === "hidden" || el.type === "password" || el.dataset.skip !== undefined) continue;
+      const label = el.closest("label");
+      const name = label ? (label.firstChild.textContent || el.name).trim() : el.name;
+      if (el.type === "checkbox") {
+        if (el.checked !== el.defaultChecked) out.push(`${name}: ${el.checked ? "on" : "off"}`);
+      } else if (el.tagName === "SELECT") {
+        const was = Array.from(el.options).find((o) => o.defaultSelected);
+        if (was && was.value !== el.value) out.push(`${name}: ${was.value} → ${el.value}`);
+      } else if (el.value !== el.defaultValue) {
+        out.push(el.defaultValue ? `${name}: ${el.defaultValue} → ${el.value}` : `${name}: ${el.value}`);
+      }
+    }
+    return out;
+  }
+  // A message for the page after the reload a saved form causes (data-done: "Added user {name}").
+  function done(form, data) {
+    const what = (form.dataset.done || "").replace(/\{(\w+)\}/g, (_, k) => (data && data[k] != null ? data[k] : ""));
+    if (what) return what;
+    if (!data || !Object.keys(data).length) return "Done.";
+    const changed = changes(form);
+    return changed.length ? `Saved: ${changed.join("; ")}` : "Saved (nothing changed)";
+  }
+  const FLASH = "dashboard.flash";
+  const flash = sessionStorage.getItem(FLASH);
+  if (flash) {
+    sessionStorage.removeItem(FLASH);
+    const main = document.getElementById("main");
+    if (main) {
+      const p = document.createElement("p");
+      p.className = "flash"; p.id = "flash"; p.setAttribute("role", "status"); p.textContent = flash;
+      main.prepend(p);
+    }
+  }
+  function copyButton(text) {
+    const b = document.createElement("button");
+    b.type = "button"; b.className = "secondary copy"; b.textContent = "Copy";
+    b.addEventListener("click", async () => {
+      try { await navigator.clipboard.writeText(text); b.textContent = "Copied"; } catch (e) { b.textContent = "Select and copy"; }
+    });
+    return b;
+  }
+
   document.querySelectorAll("form[data-api]").forEach((form) => {
     form.addEventListener("submit", async (ev) => {
       ev.preventDefault();
@@ -102,8 +148,19 @@
         const data = method === "DELETE" ? undefined : formValue(form);
         const result = await api(method, form.dataset.api, data);
         if (form.dataset.show && resultBox) {
-          resultBox.textContent = result[form.dataset.show];
+          const text = String(result[form.dataset.show]);
+          const value = document.createElement("span");
+          value.className = "result-value"; value.textContent = text;
+          resultBox.replaceChildren(value, " ", copyButton(text));
+          if (form.dataset.snippet) { // a ready-to-paste use of it, e.g. an iframe for an embed link
+            const snippet = form.dataset.snippet.replace("{value}", text);
+            const code = document.createElement("code");
+            code.className = "result-snippet"; code.textContent = snippet;
+            resultBox.append(document.createElement("br"), code, " ", copyButton(snippet));
+          }
+          form.dispatchEvent(new CustomEvent("dashboard:saved", { detail: result }));
         } else {
+          sessionStorage.setItem(FLASH, done(form, data));
           window.location.reload();
         }
       } catch (err) {

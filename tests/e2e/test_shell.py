@@ -1,5 +1,6 @@
 """What a person sees and does in the shell, in real Chromium."""
 
+import re
 import threading
 from functools import partial
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
@@ -84,11 +85,13 @@ def test_admin_manages_users_and_tokens_from_the_browser(live_server, new_page):
     form.locator('button[type="submit"]').click()
     row = page.locator('tr[data-user="newbie"]')
     row.wait_for()
+    expect(page.locator("#flash")).to_have_text("Added user newbie (role viewer)")  # says what was done
     assert "<b>New</b> Bie" in row.inner_text()  # shown as text, not markup
     row.locator('select[name="role"]').select_option("operator")
     with page.expect_navigation():  # the page reloads once the change is saved
         row.locator("button", has_text="Set").click()
     assert page.locator('tr[data-user="newbie"] select[name="role"]').input_value() == "operator"
+    expect(page.locator("#flash")).to_have_text("Saved: role: viewer → operator")
     short = page.locator("#add-user")
     short.locator('input[name="name"]').fill("x2")
     short.locator('input[name="password"]').fill("12345678")
@@ -99,11 +102,25 @@ def test_admin_manages_users_and_tokens_from_the_browser(live_server, new_page):
     page.goto(server.url + "/core/tokens")
     page.fill('#create-token input[name="name"]', "browser-made")
     page.click('#create-token button[type="submit"]')
-    expect(page.locator("#create-token .form-result")).to_contain_text("rdt_")
-    token = page.locator("#create-token .form-result").inner_text().strip()
+    expect(page.locator("#create-token .form-result .result-value")).to_contain_text("rdt_")
+    token = page.locator("#create-token .form-result .result-value").inner_text().strip()
+    expect(page.locator("#create-token .form-result button.copy")).to_be_visible()
     me = requests.get(server.url + "/api/core/me", headers={"Authorization": f"Bearer {token}"}, timeout=5)
     assert me.status_code == 200, (token, me.text, w.errors, page.locator("#create-token .form-error").inner_text())
     assert me.json()["name"] == "admin"
+    page.reload()  # the table shows when it was last used as a local date and time from now
+    used = page.locator("tbody tr", has_text="browser-made").locator("time")
+    expect(used).to_have_text(re.compile(r"\d{4}.*\((now|\d+ seconds? ago)\)$"))
+    settings = page.goto(server.url + "/core/settings")
+    assert settings.ok
+    card = page.locator('section[data-settings="core"]')
+    field = card.locator("input[type=number]").first
+    label = field.locator("xpath=..").evaluate("el => el.firstChild.textContent.trim()")
+    old = field.input_value()
+    field.fill(str(int(float(old or 0)) + 1))
+    with page.expect_navigation():
+        card.locator('button[type="submit"]').click()
+    expect(page.locator("#flash")).to_have_text(f"Saved: {label}: {old} → {int(float(old or 0)) + 1}")
     assert [e for e in w.errors if "the server responded with a status of 422" not in e] == []
 
 
@@ -211,3 +228,22 @@ def test_the_api_reference_is_browsable_from_about(live_server, new_page):
     users.click()  # an operation opens with its description
     expect(page.locator("#swagger-ui .opblock.is-open").first).to_be_visible()
     assert w.errors == []  # no Content-Security-Policy violation, no script error
+
+
+def test_an_embed_link_comes_with_copy_buttons_an_iframe_snippet_and_a_local_expiry(live_server, new_page):
+    server = live_server()
+    add_user(server, "admin", "admin")
+    w = new_page()
+    page = w.page
+    ui_login(page, server, "admin")
+    page.goto(server.url + "/core/embeds")
+    page.click('#create-embed button[type="submit"]')
+    result = page.locator("#create-embed .form-result")
+    url = result.locator(".result-value")
+    expect(url).to_contain_text("/embed/")
+    snippet = result.locator(".result-snippet")
+    expect(snippet).to_have_text(f'<iframe src="{url.inner_text()}" width="800" height="600" allow="fullscreen; gamepad"></iframe>')
+    assert result.locator("button.copy").count() == 2
+    page.reload()
+    expect(page.locator("tbody time").first).to_have_text(re.compile(r"\(in (60|59) minutes\)$"))
+    assert w.errors == []
