@@ -246,14 +246,16 @@ class RobotLink:
     def _run(self) -> None:
         attempt = 0
         while not self._stop.is_set():
+            new_reason = False
             try:
                 self._connect()
                 attempt = 0
                 self._serve()
             except (OSError, LinkError, ProtocolError, ssl.SSLError, CertificateRefused) as exc:
                 error = str(exc) or type(exc).__name__
-                if isinstance(exc, CertificateRefused) and error != self.last_error:
-                    log.error("robot %s: %s", self.address, error)  # once, not at every retry
+                new_reason = error != self.last_error  # shown to people at once, not at every retry
+                if isinstance(exc, CertificateRefused) and new_reason:
+                    log.error("robot %s: %s", self.address, error)
                 self.last_error = error
             finally:
                 was_online = self.online
@@ -263,7 +265,7 @@ class RobotLink:
                     done.set()  # callers see a timeout-like failure
                 if was_online and not self._stop.is_set():
                     log.warning("robot %s went offline: %s", self.name, self.last_error)
-                if was_online:
+                if was_online or new_reason:
                     self.on_change(self)
             if self._stop.is_set():
                 break

@@ -1,6 +1,8 @@
 """Robot links across a network: TLS with a pinned certificate or a lab CA, and a token per
 robot. Real agents on 127.0.0.1 with certificates made in the test."""
 
+import time
+
 import pytest
 from certificates import make_certificate
 from helpers import wait_for
@@ -107,3 +109,22 @@ def test_a_wrong_token_is_refused(tmp_path, tls_agent, linked):
     assert not link.online
     assert "refused by the agent: auth" in listed_status(app)["error"]
     assert wait_for(lambda: any("wrong token" in line for line in tls_agent.lines))
+
+
+def test_a_refusal_is_reported_once_as_a_change(tmp_path, tls_agent):
+    """The dashboard pushes a robot's status when the reason it is offline changes (open pages
+    update), not at every reconnect attempt."""
+    from dashboard.robots.link import RobotLink
+    from dashboard.robots.tls import Trust
+
+    _, _, other, _ = make_certificate(tmp_path, "other")
+    changes = []
+    link = RobotLink(tls_agent.tls_address, tls_agent.token, trust=Trust(pinned=certificate_fingerprint(other)),
+                     on_change=lambda l: changes.append(l.last_error))
+    link.start()
+    try:
+        assert wait_for(lambda: changes, timeout=5)
+        time.sleep(2)  # several more attempts (backoff 0.2, 0.5, 1 s), the same reason
+        assert len(changes) == 1 and "does not match the pinned fingerprint" in changes[0]
+    finally:
+        link.stop()
