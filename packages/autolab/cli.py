@@ -112,17 +112,26 @@ def evaluate(package, server, token_file, dashboard_url, dashboard_token_file, n
     """Take jobs from a challenges server, run them in this lab, report the results."""
     import time
 
-    from .evaluator import Endpoint, Evaluator
+    from .evaluator import Endpoint, Evaluator, check_server_url
 
+    try:
+        server, dashboard_url = check_server_url(server), check_server_url(dashboard_url)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
     challenges = Endpoint(server, {"X-Messaging-Token": token_file.read_text().strip()})
     lab = Endpoint(dashboard_url, {"Authorization": f"Bearer {dashboard_token_file.read_text().strip()}"})
     evaluator = Evaluator(challenges, lab, name, log=click.echo)
     while True:
-        taken = evaluator.take()
-        if taken is not None:
-            evaluator.run(taken)
-        elif once:
-            click.echo("no job to take")
+        try:
+            taken = evaluator.take()
+            if taken is not None:
+                evaluator.run(taken)
+            elif once:
+                click.echo("no job to take")
+        except (OSError, RuntimeError) as exc:  # a server away for a while is no reason to stop
+            click.echo(f"evaluator: {exc}" + ("" if once else f"; trying again in {poll:g} s"), err=True)
+            if once:
+                raise SystemExit(1) from None
         if once:
             return
         time.sleep(poll)

@@ -11,8 +11,20 @@ import math
 import statistics
 import time
 import urllib.error
+import urllib.parse
 import urllib.request
 from dataclasses import dataclass
+
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def check_server_url(url: str) -> str:
+    """The evaluator sends its token with every request: over https, or http to this machine."""
+    parts = urllib.parse.urlsplit(url)
+    if parts.scheme == "https" or (parts.scheme == "http" and parts.hostname in LOOPBACK):
+        return url
+    raise ValueError(f"{url!r}: use https:// (the token must not travel in clear text); "
+                     "http:// is only for a server on this machine")
 
 FINAL = ("success", "failed", "error", "host-error", "aborted", "timeout")
 

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import json
 import subprocess
+import sys
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
+from helpers import ROOT
 from servers import BIN
 
 TOKEN = "evaluator-token-0123456789"
@@ -123,3 +125,21 @@ def test_a_submission_this_lab_cannot_run_is_reported_as_an_error(evaluate):
     assert done.returncode == 0, done.stderr
     (result,) = server.results
     assert result["status"] == "error" and "no agent 'someone-else'" in result["reason"]
+
+
+def test_an_unreachable_server_is_reported_not_a_traceback(evaluate):
+    server = ChallengesServer({"experiment": "lab-short", "agent": "forward", "repetitions": 1})
+    server.stop()  # its port is closed now
+    done = evaluate(server)
+    assert done.returncode == 1, done.stderr
+    assert "evaluator:" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_the_token_never_goes_over_plain_http_to_another_host():
+    sys.path.insert(0, str(ROOT / "packages"))
+    from autolab.evaluator import check_server_url
+
+    assert check_server_url("https://challenges.example.org") == "https://challenges.example.org"
+    assert check_server_url("http://127.0.0.1:8080/") == "http://127.0.0.1:8080/"
+    with pytest.raises(ValueError, match="https"):
+        check_server_url("http://challenges.example.org")
