@@ -162,7 +162,8 @@ def test_repeatability_tables_like_the_thesis(lab):
     assert robots[-1]["n"] == 5 and robots[-1]["metrics"]["mpd"]["mean"] == pytest.approx(0.04)
     assert robots[-1]["metrics"]["mpd"]["std"] == pytest.approx(math.sqrt(10) / 100)  # 0, 2, ..., 8 cm
     assert [r["group"]["lab"] for r in table["tables"]["labs"]] == ["loop"]  # one lab: no pooled row
-    assert [r["job"] for r in table["ranking"]] in (["1", "2"], ["2", "1"])
+    # equal distance and survival; job 2 drove 6-8 cm off the centre, job 1 0-4 cm: job 1 first
+    assert [(r["job"], r["rank"]) for r in table["ranking"]] == [("1", 1), ("2", 2)]
     rows = list(csv.reader(io.StringIO(compare.to_csv(table))))
     assert rows[0][:5] == ["table", "group", "n", "survival_time mean (s)", "survival_time std (s)"]
     assert "mpd mean (m)" in rows[0] and "mod std (deg)" in rows[0]
