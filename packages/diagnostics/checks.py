@@ -77,9 +77,10 @@ def evaluate(settings, dashboard: dict, robots: list[dict], cameras: list[dict],
                     "message": "degrees C, hottest sensor"})
     for cam in cameras:  # a stream that stopped (sim streams; ROS topics behind them)
         age = cam["age_s"]
-        out.append({"id": f"{cam['id']}.frames", "name": f"{cam['id']} frames", "value": age,
-                    "status": grade(age, s.frame_age_warn_s, s.frame_age_fail_s) if cam["online"] else "unknown",
-                    "message": "seconds since the newest frame"})
+        watched = cam["online"] and cam.get("watched", True)
+        out.append({"id": f"{cam['id']}.frames", "name": f"{cam['id']} frames", "value": age if watched else None,
+                    "status": grade(age, s.frame_age_warn_s, s.frame_age_fail_s) if watched else "unknown",
+                    "message": "seconds since the newest frame" if watched else "not streamed: nobody watches this camera"})
     for report in illumination:
         verdict = report["verdict"]
         out.append({"id": f"{report['camera']}.illumination", "name": f"{report['camera']} illumination",

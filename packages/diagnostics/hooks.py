@@ -123,6 +123,7 @@ def create_api(package, monitor: Monitor) -> ApiBlueprint:
     @api.before_request
     def _running():
         monitor.ensure_started()
+        monitor.looked()
 
     @api.get("/illumination", permission=view, response=list[IlluminationReport],
              summary="Room illumination per camera: verdict (ok, too_dark, too_bright, unstable) and metrics")
@@ -209,6 +210,7 @@ def dashboard_setup(package):
 def dashboard_page_context(package, page):
     monitor = _monitors[package.id]
     monitor.ensure_started()
+    monitor.looked()
     robots = package.robots.links if package.robots else []
     return {"robot_names": [link.name for link in robots], "cameras": [key for key, _, _ in monitor.cameras()],
             "can_bundle": current_principal.can(package.permission("bundle"))}

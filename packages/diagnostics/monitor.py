@@ -20,6 +20,7 @@ from .health import robot_health
 HISTORY_POINTS = 600  # ten minutes at one point per second
 TICK_S = 0.5  # at most this long between looks (app gone, robots unlinked)
 UNWATCHED_STOP_S = 60.0  # a dashboard without robots stops watching this long after the last look
+LOOKING_S = 30.0  # the diagnostics page or API was used this recently: cameras are streamed for it
 
 
 def create_events_table(conn) -> None:
@@ -49,6 +50,7 @@ class Monitor:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_demand = time.monotonic()
+        self._last_look = -LOOKING_S  # nobody has looked at the diagnostics yet
         self.cpu = ProcessCpu()
         self.hysteresis = checks.Hysteresis(lambda: self.settings.check_hold_s)
 
@@ -66,10 +68,22 @@ class Monitor:
                     out.append((f"{link.name}/{cam.get('id', 'camera')}", link, cam))
         return out
 
+    def looked(self) -> None:
+        """Someone looks at the diagnostics (page, API): stream the cameras for them."""
+        self._last_look = time.monotonic()
+
+    @property
+    def looking(self) -> bool:
+        return time.monotonic() - self._last_look < LOOKING_S
+
     def sample_illumination(self) -> None:
+        """Analyse the newest frame of each camera. While someone looks at the diagnostics the
+        monitor asks for frames itself (on demand: the link unsubscribes once nobody reads);
+        otherwise it uses only frames that arrive anyway, for a camera or drive page, so an
+        unwatched robot renders and sends nothing for the monitor."""
+        looking = self.looking
         for key, link, cam in self.cameras():
-            link.subscribe(cam["stream"])  # idempotent
-            frame = link.latest.get(cam["stream"])
+            frame = link.wanted(cam["stream"], wait_s=0) if looking else link.latest.get(cam["stream"])
             if frame is None or self._seen.get(key) == frame.seq:
                 continue
             self._seen[key] = frame.seq
@@ -90,9 +104,14 @@ class Monitor:
 
     def camera_states(self) -> list[dict]:
         out = []
+        looking = self.looking
         for key, link, cam in self.cameras():
             age = link.age(cam["stream"])
-            out.append({"id": key, "online": link.online, "age_s": None if age is None else round(age, 3)})
+            # frames that stopped are judged only while someone wants them: the monitor's own
+            # on-demand look, or frames still arriving for a viewer
+            watched = looking or link.rate(cam["stream"]) is not None
+            out.append({"id": key, "online": link.online, "watched": watched,
+                        "age_s": None if age is None else round(age, 3)})
         return out
 
     # -- history ----------------------------------------------------------------------------

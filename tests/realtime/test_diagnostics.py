@@ -134,3 +134,23 @@ def test_support_bundle_holds_no_secret(robot_app, tmp_path):
     assert {p["id"]: p["state"] for p in versions["packages"]}["diagnostics"] == "active"
     checks = json.loads(archive.read("checks.json"))
     assert any(c["id"] == f"{ROBOT}.link" for c in checks)
+
+
+def test_the_monitor_streams_a_camera_only_while_someone_looks(agent, make_app, accounts_for):
+    """Nobody watching: the monitor does not keep the camera streaming (the sim renders only for
+    a wanted stream); the diagnostics API used: frames flow and the illumination is judged."""
+    app = make_app(robots=[agent.address], robot_token_file=agent.token_file)
+    st = app.extensions["robot_dashboard"]
+    st.robots.start()
+    try:
+        link = st.robots.links[0]
+        assert link.wait_online(10)
+        app.tokens = accounts_for(app)
+        time.sleep(3)  # the monitor runs from the start on a robot's dashboard
+        assert link.rate("camera/front") is None  # no frames: nobody asked for them
+        assert get(app, "/api/diagnostics/checks").status_code == 200  # someone looks
+        assert wait_for(lambda: link.rate("camera/front") is not None, 5, 0.1)
+        verdict = lambda: ([*get(app, "/api/diagnostics/illumination").json, {}])[0].get("verdict", "unknown")  # noqa: E731
+        assert wait_for(lambda: verdict() != "unknown", 10, 0.2)
+    finally:
+        st.robots.stop()
