@@ -117,9 +117,11 @@
     return changed.length ? `Saved: ${changed.join("; ")}` : "Saved (nothing changed)";
   }
   const FLASH = "dashboard.flash";
-  const flash = sessionStorage.getItem(FLASH);
+  // storage may be refused (a cross-site iframe with third-party storage blocked): then no message
+  const stored = (fn) => { try { return fn(window.sessionStorage); } catch (e) { return null; } };
+  const flash = stored((s) => s.getItem(FLASH));
   if (flash) {
-    sessionStorage.removeItem(FLASH);
+    stored((s) => s.removeItem(FLASH));
     const main = document.getElementById("main");
     if (main) {
       const p = document.createElement("p");
@@ -160,7 +162,7 @@
           }
           form.dispatchEvent(new CustomEvent("dashboard:saved", { detail: result }));
         } else {
-          sessionStorage.setItem(FLASH, done(form, data));
+          stored((s) => s.setItem(FLASH, done(form, data)));
           window.location.reload();
         }
       } catch (err) {
