@@ -132,8 +132,14 @@ def internal_imports(folder: Path) -> list[str]:
         except (OSError, SyntaxError, UnicodeDecodeError):
             continue  # importing it reports the problem
         for node in ast.walk(tree):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
-                [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module else []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                # ``from dashboard import api`` names the module it imports
+                names = [f"{node.module}.{a.name}" for a in node.names] if node.module == "dashboard" \
+                    else [node.module]
+            else:
+                names = []
             for name in names:
                 if name.split(".")[0] in PROJECT_ROOTS and name != PUBLIC_MODULE:
                     found.append(f"{path.relative_to(folder)}:{node.lineno}: imports {name}")

@@ -35,3 +35,11 @@ def test_a_package_importing_a_core_internal_breaks_the_rule(tmp_path):
     assert "Packages import only dashboard.api of the project BROKEN" in result.stdout
     assert "packages.leaky_import.hooks -> dashboard.state (l.2)" in result.stdout
     assert "packages.core" not in result.stdout  # only the leaky package is named
+
+
+def test_the_loaders_check_reads_from_dashboard_import_forms(tmp_path):
+    from dashboard.cms.loader import internal_imports
+
+    (tmp_path / "good.py").write_text("from dashboard import api\nfrom dashboard.api import hookimpl\n")
+    (tmp_path / "bad.py").write_text("from dashboard import api, state\nimport dashboard.auth\n")
+    assert internal_imports(tmp_path) == ["bad.py:1: imports dashboard.state", "bad.py:2: imports dashboard.auth"]
