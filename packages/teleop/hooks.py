@@ -57,6 +57,7 @@ class TeleopState(BaseModel):
     lease: LeaseInfo
     estop: bool | None
     estop_reason: str | None = None
+    telemetry: dict | None = None  # measured: wheels, tof, imu, battery (what the robot reports)
 
 
 def _number(value) -> float | None:
@@ -103,6 +104,7 @@ class Teleop:
             "commanded": (safety or {}).get("commanded"), "measured": payload.get("velocity"),
             "lease": lease, "estop": None if safety is None else safety["estop"],
             "estop_reason": None if safety is None else safety.get("estop_reason"),
+            "telemetry": {k: payload[k] for k in ("wheels", "tof", "imu", "battery") if k in payload} or None,
         }
 
     def hold_reason(self, link) -> str | None:
@@ -288,6 +290,23 @@ class TeleopNamespace(PackageNamespace):
 
     @require("teleop.drive")
     @for_robot
+    def on_reset(self, robot, data):
+        """Put a simulated robot back at its start pose (the driver only; it is stopped first)."""
+        if not self.teleop.leases.holds(robot, request.sid):
+            raise Conflict("take control first", code="not_driver")
+        link = self.teleop.link(robot)
+        if "placement" not in (link.description.get("capabilities") or []):
+            raise Invalid(f"{robot} is not a simulated robot: it cannot be reset", code="not_simulated")
+        self.teleop.stop(robot, self._conn())
+        try:
+            pose = link.call("sim.reset", timeout=2.0)
+        except LinkError as exc:
+            raise Unavailable(str(exc), code="robot_unreachable") from None
+        audit("teleop_reset", robot)
+        return {"ok": True, "pose": pose}
+
+    @require("teleop.drive")
+    @for_robot
     def on_stop(self, robot, data):
         if self.teleop.leases.holds(robot, request.sid):
             self.teleop.stop(robot, self._conn(), _seq(data.get("seq")))
@@ -358,11 +377,12 @@ def dashboard_page_context(package, page):
     chosen = request.args.get("robot") or (robots[0] if robots else None)
     if chosen not in robots:
         chosen = robots[0] if robots else None
-    cameras = []
+    cameras, resettable = [], False
     if chosen:
         link = package.robots.get(chosen)
         cameras = [f"{chosen}/{c.get('id')}" for c in link.description.get("cameras", [])]
-    return {"robot_names": robots, "robot": chosen, "camera_id": cameras[0] if cameras else None,
+        resettable = "placement" in (link.description.get("capabilities") or [])  # the simulator
+    return {"robot_names": robots, "robot": chosen, "resettable": resettable, "camera_id": cameras[0] if cameras else None,
             "settings": package.settings,
             "state_url": url_for("teleop.robot_state", robot=chosen) if chosen else None,
             "camera_js": package.peer_static_url("camera", "camera-view.js")}

@@ -2,6 +2,7 @@
 `make run` starts them): what a learner sees and does on a phone and on a laptop."""
 
 import math
+import re
 import time
 
 import psutil
@@ -248,4 +249,26 @@ def test_a_viewer_is_told_they_can_view_not_drive_and_who_clears_an_estop(stack,
     expect(page.locator("#clear-estop")).to_be_hidden()
     expect(page.locator("#estop-note")).to_have_text("e-stop by val. An operator (teleop.override) can clear it.")
     assert stack.state()["estop"] is True
+    assert w.errors == []
+
+
+def test_measured_telemetry_shows_and_reset_puts_the_simulated_robot_back_at_its_start(stack, new_page):
+    w = open_drive(new_page, stack, "ada")
+    page = w.page
+    expect(page.locator("#tm-battery")).to_have_text(re.compile(r"^\d+ %$"))
+    expect(page.locator("#tm-tof")).to_have_text(re.compile(r"^\d\.\d\d m$"))
+    expect(page.locator("#tm-imu")).to_contain_text("yaw rate")
+    expect(page.locator("#reset")).to_be_hidden()  # only the driver resets
+    take_control(page)
+    start = stack.state()["pose"]
+    page.keyboard.down("KeyW")
+    assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
+    page.wait_for_timeout(800)
+    page.keyboard.up("KeyW")
+    assert stack.wait(lambda: stack.speed() == 0.0, timeout=1)
+    moved = stack.state()["pose"]
+    assert math.dist((moved["x"], moved["y"]), (start["x"], start["y"])) > 0.1
+    page.click("#reset")
+    assert stack.wait(lambda: math.dist((stack.state()["pose"]["x"], stack.state()["pose"]["y"]),
+                                        (start["x"], start["y"])) < 0.02, timeout=3)
     assert w.errors == []

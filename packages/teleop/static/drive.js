@@ -18,7 +18,7 @@
     lease: $("lease-text"), acquire: $("acquire"), release: $("release"), takeover: $("takeover"),
     clear: $("clear-estop"), estop: $("estop"), estopNote: $("estop-note"), requests: $("requests"), joystick: $("joystick"),
     speed: $("speed"), speedValue: $("speed-value"), commanded: $("commanded"), acked: $("acked"),
-    measured: $("measured"), rtt: $("rtt"), hold: $("hold-reason"), age: $("video-age"), fps: $("video-fps"),
+    measured: $("measured"), rtt: $("rtt"), reset: $("reset"), hold: $("hold-reason"), age: $("video-age"), fps: $("video-fps"),
   };
   const socket = window.io("/teleop", window.dashboard.socketOptions());
   const state = { holder: null, yours: false, estop: false, connected: false };
@@ -52,6 +52,8 @@
     ui.release.hidden = !iDrive();
     ui.takeover.hidden = !cfg.canOverride || !s.lease.holder || iDrive();
     ui.clear.hidden = !cfg.canOverride || !state.estop;
+    if (ui.reset) ui.reset.hidden = !iDrive();
+    telemetry(s.telemetry || {});
     ui.estop.dataset.engaged = String(state.estop);
     ui.estop.textContent = state.estop ? "E-STOP ENGAGED" : "STOP";
     ui.estopNote.hidden = !state.estop;
@@ -73,6 +75,16 @@
     if (state.estop) ui.acked.textContent = "stopped (e-stop)";
   }
   const num = (x) => (typeof x === "number" ? x.toFixed(2) : "—");
+  function telemetry(t) { // what the robot measures, as it reports it (fields it lacks read "—")
+    const w = t.wheels || {}, imu = t.imu || {}, tof = t.tof;
+    $("tm-wheels").textContent = `left ${num(w.left)} · right ${num(w.right)}`;
+    const range = tof && typeof tof === "object" ? tof.range : tof;
+    $("tm-tof").textContent = typeof range === "number" ? `${range.toFixed(2)} m` : "—";
+    const gyro = imu.angular_velocity, yawRate = Array.isArray(gyro) ? gyro[2] : gyro && gyro.z;
+    $("tm-imu").textContent = typeof yawRate === "number" ? `yaw rate ${yawRate.toFixed(2)} rad/s` : "—";
+    const b = (t.battery || {}).percentage;
+    $("tm-battery").textContent = typeof b === "number" ? `${b.toFixed(0)} %` : "—";
+  }
   function show(ack) {
     if (ack && ack.ok === false) setHold(ack.error.message, true);
     // events run concurrently on the server: a state event may have missed this connection
@@ -90,6 +102,7 @@
   ui.release.addEventListener("click", () => { sendStop(); socket.emit("release", { robot: cfg.robot }, show); });
   ui.takeover.addEventListener("click", () => socket.emit("takeover", { robot: cfg.robot }, show));
   ui.clear.addEventListener("click", () => socket.emit("clear_estop", { robot: cfg.robot }, show));
+  if (ui.reset) ui.reset.addEventListener("click", () => socket.emit("reset", { robot: cfg.robot }, show));
   function estop() { input.keys.clear(); input.joystick = null; sendStop(); socket.emit("estop", { robot: cfg.robot }, show); }
   ui.estop.addEventListener("click", estop);
 
