@@ -27,7 +27,8 @@ class Settings(BaseModel):
     docker_url: str = Field("", title="Docker engine URL for image agents (default: DOCKER_HOST or the local socket)")
     docker_memory_mb: int = Field(1024, ge=64, le=65536, title="Memory limit per agent container (MB)")
     docker_cpus: float = Field(1.0, gt=0, le=64, title="CPU limit per agent container (cores)")
-    page_poll_ms: int = Field(200, ge=50, le=5000, title="The lab page refreshes every (ms)")
+    # 100 ms: the page shows the >= 10 Hz localization at its rate (bench/lab_page.py)
+    page_poll_ms: int = Field(100, ge=50, le=5000, title="The lab page refreshes every (ms)")
 
 
 consoles: dict[str, Console] = {}
