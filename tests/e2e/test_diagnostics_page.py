@@ -24,6 +24,9 @@ def test_live_plots_illumination_verdict_and_alert_banner(stack, new_page):
     page.goto(f"{stack.url}/diagnostics/overview")
     # (the page's CSP allows no eval, so wait on attributes rather than with a JS predicate)
     expect(page.locator("#plot-latency")).to_have_attribute("data-points", re.compile(r"^([3-9]|\d{2,})$"), timeout=15_000)
+    # the camera is streamed for the monitor from when someone looks (not before): its series follows
+    expect(page.locator("#plot-latency")).to_have_attribute("data-series", re.compile(re.escape(f"{CAMERA}.frame_age_ms")),
+                                                            timeout=10_000)
     points, last, series = plot_state(page, "latency")
     assert f"{ROBOT}.latency_ms" in series and f"{CAMERA}.frame_age_ms" in series
     page.wait_for_timeout(2500)
@@ -32,6 +35,13 @@ def test_live_plots_illumination_verdict_and_alert_banner(stack, new_page):
     assert "browser.rtt_ms" in series
     assert "p50" in page.locator("#latency-stats").inner_text()
     page.wait_for_selector("canvas", state="attached")  # uPlot drew
+    # the legends show the newest values without hovering, and list only series with data
+    values = page.locator("#plot-latency .u-legend .u-series:not(:first-child) .u-value").all_inner_texts()
+    assert values and all(v not in ("--", "") for v in values), values
+    expect(page.locator("#plot-luminance")).to_have_attribute("data-series", f"{CAMERA}.luminance", timeout=15_000)
+    inspect = page.locator("#graph button", has_text="Inspect").first
+    expect(inspect).to_be_disabled(timeout=10_000)  # the simulator lists streams, it has no ROS graph
+    expect(inspect).to_have_attribute("title", re.compile("needs a ROS robot"))
     card = page.locator(f'.illumination[data-camera="{CAMERA}"]')
     expect(card).to_have_attribute("data-verdict", "ok", timeout=15_000)
     expect(page.locator(f'#checks tr[data-check="{ROBOT}.link"]')).to_have_attribute("data-status", "ok")

@@ -29,8 +29,9 @@
   // --- plots: one uPlot per group, rebuilt when a new series appears -----------------------
   const groups = {
     latency: { el: document.getElementById("plot-latency"), match: (k) => /\.(latency_ms|frame_age_ms)$/.test(k) || k === "browser.rtt_ms", unit: "ms" },
-    luminance: { el: document.getElementById("plot-luminance"), match: (k) => k.endsWith(".luminance"), unit: "0-255" },
-    cpu: { el: document.getElementById("plot-cpu"), match: (k) => /\.cpu$/.test(k), unit: "%" },
+    // quantities with a natural range get it as a fixed axis: sensor noise must not look like swings
+    luminance: { el: document.getElementById("plot-luminance"), match: (k) => k.endsWith(".luminance"), unit: "luminance", range: [0, 255] },
+    cpu: { el: document.getElementById("plot-cpu"), match: (k) => /\.cpu$/.test(k), unit: "%", range: [0, 100] },
   };
   const COLORS = ["#1976d2", "#d32f2f", "#388e3c", "#f57c00", "#7b1fa2", "#0097a7", "#5d4037"];
 
@@ -38,21 +39,23 @@
     const now = Date.now() / 1000;
     const visible = points.filter((p) => p.t > now - WINDOW_S);
     for (const [name, g] of Object.entries(groups)) {
-      const keys = [...new Set(visible.flatMap((p) => Object.keys(p.values).filter(g.match)))].sort();
+      // a series without a single value in the window is not listed (its legend would read "--")
+      const keys = [...new Set(visible.flatMap((p) => Object.keys(p.values).filter((k) => g.match(k) && p.values[k] != null)))].sort();
       const data = [visible.map((p) => p.t), ...keys.map((k) => visible.map((p) => p.values[k] ?? null))];
       const width = Math.max(280, g.el.clientWidth || 600);
       if (!g.plot || g.keys.join() !== keys.join()) {
         if (g.plot) g.plot.destroy();
         g.keys = keys;
         g.plot = new window.uPlot({
-          width, height: 200, scales: { x: { time: true } },
+          width, height: 200, scales: { x: { time: true }, y: g.range ? { range: g.range } : {} },
           series: [{}, ...keys.map((k, i) => ({ label: k, stroke: COLORS[i % COLORS.length], width: 1.5, spanGaps: true }))],
-          axes: [{}, { label: g.unit }],
+          axes: [{}, { label: g.unit, labelSize: 20, size: 50 }],
         }, data, g.el);
         g.el.dataset.series = keys.join(",");
       } else {
         g.plot.setData(data);
       }
+      if (visible.length) g.plot.setLegend({ idx: visible.length - 1 }); // the legend shows the newest values, not "--"
       g.el.dataset.points = String(visible.length);
       g.el.dataset.last = String(visible.length ? visible[visible.length - 1].t : 0);
       if (name === "latency") {
@@ -157,8 +160,10 @@
       document.querySelector("#graph tbody").replaceChildren(...g.topics.map((t) => {
         const button = el("button", { type: "button", className: "button", textContent: "Inspect" });
         button.disabled = g.source !== "ros";
+        if (button.disabled) button.title = "Inspecting messages needs a ROS robot: this robot's agent lists its streams only";
         button.addEventListener("click", () => inspect(t.name));
-        const rate = t.rate_hz != null ? ` · ${fmt(t.rate_hz)} Hz · ${fmt((t.bandwidth_bps || 0) / 1024)} KiB/s` : "";
+        const bps = t.bandwidth_bps || 0;
+        const rate = t.rate_hz != null ? ` · ${fmt(t.rate_hz)} Hz · ${bps < 1024 ? `${Math.round(bps)} B/s` : `${fmt(bps / 1024)} KiB/s`}` : "";
         return el("tr", { dataset: { topic: t.name } }, el("td", { textContent: t.name + rate }), el("td", { textContent: t.types.join(", ") }),
           el("td", { textContent: t.publishers }), el("td", { textContent: t.subscribers }), el("td", {}, button));
       }));
