@@ -11,9 +11,15 @@ import logging
 import threading
 from pathlib import Path
 
-import rerun as rr
-
 from .lab import CAMERA
+
+
+def _rerun():
+    """rerun-sdk costs about 88 MiB of memory once imported: only a dashboard that records pays it."""
+    import rerun
+
+    return rerun
+
 
 log = logging.getLogger("dashboard.pkg.autolab")
 FILE = "recording.rrd"
@@ -27,6 +33,7 @@ class EpisodeRecording:
     """Records camera frames of ``links`` from ``t0`` (dashboard clock) until closed."""
 
     def __init__(self, folder: Path, links: list, t0: float, job_id: int, index: int):
+        self.rr = rr = _rerun()
         self.path, self.links, self.t0 = folder / FILE, links, t0
         self.rec = rr.RecordingStream("autolab", recording_id=f"job-{job_id}-episode-{index}")
         self.rec.save(str(self.path))
@@ -53,7 +60,7 @@ class EpisodeRecording:
             return
         with self._lock:
             self.rec.set_time(TIMELINE, duration=t)
-            self.rec.log(f"robots/{link.name}/camera", rr.EncodedImage(contents=bytes(msg.payload), media_type="image/jpeg"))
+            self.rec.log(f"robots/{link.name}/camera", self.rr.EncodedImage(contents=bytes(msg.payload), media_type="image/jpeg"))
             self.frames += 1
 
     def finish(self, described_map: dict | None, trajectory: dict, commands: list[dict], series: dict | None,
@@ -68,26 +75,26 @@ class EpisodeRecording:
                 path = f"map/robots/{name}"
                 for p in poses:
                     self.rec.set_time(TIMELINE, duration=p["t"])
-                    self.rec.log(path, rr.Points2D([[p["x"], height - p["y"]]], radii=0.075, colors=[color],
+                    self.rec.log(path, self.rr.Points2D([[p["x"], height - p["y"]]], radii=0.075, colors=[color],
                                                    labels=[name]))
-                    self.rec.log(f"robots/{name}/pose", rr.Scalars([p["x"], p["y"], p["yaw"]]))
+                    self.rec.log(f"robots/{name}/pose", self.rr.Scalars([p["x"], p["y"], p["yaw"]]))
             for c in commands:
                 if c.get("at_time") is None or c.get("motor_left") is None:
                     continue
                 self.rec.set_time(TIMELINE, duration=max(0.0, float(c["at_time"])))
-                self.rec.log(f"robots/{c['robot']}/commands", rr.Scalars([c["motor_left"], c["motor_right"]]))
+                self.rec.log(f"robots/{c['robot']}/commands", self.rr.Scalars([c["motor_left"], c["motor_right"]]))
             for name, robot_series in sorted((series or {}).items()):
                 keys = [k for k in robot_series if k != "t"]
                 for k, t in enumerate(robot_series["t"]):
                     self.rec.set_time(TIMELINE, duration=t)
                     for key in keys:
-                        self.rec.log(f"robots/{name}/metrics/{key}", rr.Scalars(robot_series[key][k]))
+                        self.rec.log(f"robots/{name}/metrics/{key}", self.rr.Scalars(robot_series[key][k]))
             for name, levels in sorted(lights.items()):
                 for t, level in levels:
                     if level is None:
                         continue
                     self.rec.set_time(TIMELINE, duration=max(0.0, t))
-                    self.rec.log(f"lighting/{name}", rr.Scalars(level))
+                    self.rec.log(f"lighting/{name}", self.rr.Scalars(level))
             self.rec.flush()
             self.rec.disconnect()
         return self.path
@@ -101,7 +108,7 @@ class EpisodeRecording:
                 kind = str(cell).split("/")[0]
                 mins.append([c * ts, r * ts])
                 colors.append(GROUND.get(kind, ROAD))
-        self.rec.log("map/tiles", rr.Boxes2D(mins=mins, sizes=[[ts, ts]] * len(mins), colors=colors), static=True)
+        self.rec.log("map/tiles", self.rr.Boxes2D(mins=mins, sizes=[[ts, ts]] * len(mins), colors=colors), static=True)
         return height
 
 

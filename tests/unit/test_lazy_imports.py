@@ -32,3 +32,20 @@ def test_camera_downscale_still_works_with_its_own_imports():
     small = cv2.imdecode(np.frombuffer(cameras.downscale(frame, 160), np.uint8), cv2.IMREAD_COLOR)
     assert small.shape == (120, 160, 3)
     assert cameras.downscale(frame, 1000) == frame  # never scaled up
+
+
+WITH_AUTOLAB = """
+import json, sys, tempfile
+from dashboard.app import create_app
+from dashboard.config import load_config
+app = create_app(load_config(tempfile.mkdtemp()))
+from dashboard.state import EXTENSION
+assert "autolab" in [p.id for p in app.extensions[EXTENSION].registry.active()], "autolab is not active"
+print(json.dumps(sorted(m for m in ("rerun",) if m in sys.modules)))
+"""
+
+
+def test_autolab_loads_rerun_only_when_it_records():
+    result = subprocess.run([sys.executable, "-c", WITH_AUTOLAB], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip().splitlines()[-1] == "[]"
