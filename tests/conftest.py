@@ -170,3 +170,14 @@ def agent(tmp_path):
     for client in links:
         client.stop()
     proc.stop()
+
+
+@pytest.fixture(scope="session")
+def playwright():
+    """One Playwright driver for the whole run: its sync API cannot be started twice in one
+    thread, so every browser fixture (e2e, the LTI course page) launches from this one."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        yield p
+

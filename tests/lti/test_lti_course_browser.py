@@ -27,15 +27,12 @@ def course(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def chromium():
-    from playwright.sync_api import sync_playwright
-
+def chromium(playwright):
     if not shutil.which("chromium"):
         pytest.fail("chromium is not installed: run `make test` (it installs Debian's chromium as root)")
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        yield browser
-        browser.close()
+    browser = playwright.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+    yield browser
+    browser.close()
 
 
 def test_a_course_page_launches_the_exercise_in_an_iframe_and_gets_the_grade(course, chromium):
