@@ -90,14 +90,18 @@
     // events run concurrently on the server: a state event may have missed this connection
     if (ack && ack.state) render(ack.state);
   }
+  // The join's answer can arrive after a newer "state" event (the join waits for the robot's
+  // state while a quick acquire is broadcast): then it is older news and must not undo "yours".
+  let newerState = false;
   socket.on("connect", () => {
     state.connected = true;
-    socket.emit("join", { robot: cfg.robot }, (ack) => { if (ack && ack.ok) render(ack.state); });
+    newerState = false;
+    socket.emit("join", { robot: cfg.robot }, (ack) => { if (ack && ack.ok && !newerState) render(ack.state); });
   });
   socket.on("disconnect", () => {
     state.connected = false; state.yours = false; moving = false; setHold("disconnected from the dashboard", true);
   });
-  socket.on("state", render);
+  socket.on("state", (s) => { newerState = true; render(s); });
   ui.acquire.addEventListener("click", () => socket.emit("acquire", { robot: cfg.robot }, show));
   ui.release.addEventListener("click", () => { sendStop(); socket.emit("release", { robot: cfg.robot }, show); });
   ui.takeover.addEventListener("click", () => socket.emit("takeover", { robot: cfg.robot }, show));
