@@ -29,6 +29,7 @@ MOVED_M = 0.02
 # The robot's AIDO endpoint closes an ended session's pipes a moment after its agent is gone;
 # an agent that attaches before then reads that session's leftovers and rejects them.
 AIDO_SETTLE_S = 1.0
+LIGHTS_WAIT_S = 5.0  # how long the environment check waits for a first light level
 
 
 class JobEnds(Exception):
@@ -206,8 +207,13 @@ class Runner:
 
     def environment(self, job_id: int, experiment: Experiment, assignment: dict, folder: Path) -> None:
         s = self.settings
-        levels = {link.name: self.lab.lights(link) for link in assignment.values()}
-        known = [v for v in levels.values() if v is not None]
+        deadline = time.monotonic() + LIGHTS_WAIT_S
+        while True:  # a robot just linked reports its lights with its first telemetry
+            levels = {link.name: self.lab.lights(link) for link in assignment.values()}
+            known = [v for v in levels.values() if v is not None]
+            if known or time.monotonic() >= deadline:
+                break
+            time.sleep(TICK_S)
         level = known[0] if known else None
         verdict = "unknown" if level is None else "ok" if s.lights_ok_min <= level <= s.lights_ok_max else \
             "too_dark" if level < s.lights_ok_min else "too_bright"

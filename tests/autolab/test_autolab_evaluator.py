@@ -96,7 +96,7 @@ def test_takes_runs_and_reports_with_scores_and_artefacts(evaluate):
     assert server.taken == 1 and server.beats and all(b["job_id"] == 77 for b in server.beats)
     assert {b["status"] for b in server.beats} <= {"queued", "evaluating"}
     (result,) = server.results
-    assert result["status"] == "success" and result["job_id"] == 77
+    assert result["status"] == "success" and result["job_id"] == 77, result.get("reason")
     assert [e["state"] for e in result["episodes"]] == ["completed", "completed"]
     assert 0 < result["scores"]["survival_time"] <= 4.5 and result["scores"]["driven_any"] > 0.05
     names = {a["name"] for a in result["artefacts"]}
