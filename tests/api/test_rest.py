@@ -85,6 +85,8 @@ def test_openapi_documents_every_api_route_and_is_valid(app):
     for rule in app.url_map.iter_rules():
         if not (rule.rule.startswith("/api/") or rule.rule == "/healthz"):
             continue
+        if rule.endpoint == "shell.api_docs":
+            continue  # the browsable reference (an HTML page over this document), not an operation
         path = re.sub(r"<(?:[^:<>]+:)?(\w+)>", r"{\1}", rule.rule)  # <int:job_id> too
         for method in rule.methods - {"HEAD", "OPTIONS"}:
             if (path, method.lower()) not in documented:

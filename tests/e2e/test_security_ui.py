@@ -47,8 +47,8 @@ def test_an_old_login_confirms_the_password_before_making_a_token(live_server, n
     page.wait_for_url(server.url + "/core/tokens")
     page.fill('#create-token input[name="name"]', "fresh")
     page.click('#create-token button[type="submit"]')
-    expect(page.locator("#create-token .form-result")).to_contain_text("rdt_")
-    token = page.locator("#create-token .form-result").inner_text().strip()
+    expect(page.locator("#create-token .form-result .result-value")).to_contain_text("rdt_")
+    token = page.locator("#create-token .form-result .result-value").inner_text().strip()
     me = requests.get(server.url + "/api/core/me", headers={"Authorization": f"Bearer {token}"}, timeout=5)
     assert me.status_code == 200 and me.json()["name"] == "ada"
     names = [t["name"] for t in requests.get(server.url + "/api/core/tokens",
