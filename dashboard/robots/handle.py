@@ -23,8 +23,9 @@ class Robot(Protocol):
     description: dict[str, Any]  # name, type, backend, capabilities, cameras, streams, ...
     latest: dict[str, Data]  # stream -> its newest value (read only)
 
-    def subscribe(self, stream: str, callback: Callable[[Data], None] | None = None) -> None:
-        """Keep ``stream`` coming; with ``callback``, call it (on the stream thread) per value."""
+    def subscribe(self, stream: str, callback: Callable[[Data], None] | None = None, every: bool = False) -> None:
+        """Keep ``stream`` coming; with ``callback``, call it (on the stream thread) with its
+        newest value, or with ``every`` value in order (poses that make a trajectory)."""
 
     def unsubscribe(self, stream: str, callback: Callable[[Data], None] | None = None) -> None: ...
 

@@ -34,6 +34,7 @@ RATE_WINDOW_S = 2.0  # stream rates are measured over this many seconds
 RATE_SAMPLES = 256  # arrivals kept per stream (enough for 2 s at 120 Hz)
 BACKOFF = (0.2, 0.5, 1, 2, 4, 8)
 ON_DEMAND_IDLE_S = 10.0  # an on-demand stream is unsubscribed this long after its last read
+EVERY_PENDING = 1000  # values kept for a stream subscribed with every=True while its callbacks are busy
 
 
 class LinkError(Exception):
@@ -63,7 +64,8 @@ class RobotLink:
         self._new_data = threading.Condition()
         self.events: deque[Event] = deque(maxlen=100)
         self._subs: dict[str, list[Callable[[Data], None]]] = {}
-        self._for_callbacks: dict[str, Data] = {}  # stream -> newest value its callbacks have not seen
+        self._for_callbacks: dict[str, list[Data]] = {}  # stream -> values its callbacks have not seen
+        self._every: set[str] = set()  # streams whose callbacks get every value, not only the newest
         self._callbacks_due = threading.Condition()
         self._stream_thread: threading.Thread | None = None
         self._on_demand: dict[str, float] = {}  # stream -> when it was last read (monotonic)
@@ -117,9 +119,14 @@ class RobotLink:
         """Agent clock minus dashboard clock (s), from the pings (NTP-style midpoint estimate)."""
         return self._offset
 
-    def subscribe(self, stream: str, callback: Callable[[Data], None] | None = None) -> None:
-        """Receive ``stream`` (idempotent; with ``callback``, also call it for each value)."""
+    def subscribe(self, stream: str, callback: Callable[[Data], None] | None = None, every: bool = False) -> None:
+        """Receive ``stream`` (idempotent; with ``callback``, also call it for each value). A busy
+        stream thread hands callbacks only the newest value; with ``every`` the stream's
+        callbacks get each value in order (at most EVERY_PENDING waiting), for streams where
+        each sample matters, such as poses that make a trajectory."""
         first = stream not in self._subs
+        if every:
+            self._every.add(stream)
         listeners = self._subs.setdefault(stream, [])
         if callback is not None:
             listeners.append(callback)
@@ -153,6 +160,7 @@ class RobotLink:
             listeners.remove(callback)
         if callback is None or not listeners:
             self._subs.pop(stream, None)
+            self._every.discard(stream)
             if self.online:
                 self._send(Unsubscribe(stream=stream))
 
@@ -354,7 +362,12 @@ class RobotLink:
                 self._new_data.notify_all()
             if self._subs.get(msg.stream):
                 with self._callbacks_due:  # a value the callbacks have not reached yet is replaced
-                    self._for_callbacks[msg.stream] = msg
+                    if msg.stream in self._every:
+                        waiting = self._for_callbacks.setdefault(msg.stream, [])
+                        waiting.append(msg)
+                        del waiting[:-EVERY_PENDING]
+                    else:
+                        self._for_callbacks[msg.stream] = [msg]
                     self._callbacks_due.notify()
         elif isinstance(msg, Pong):
             now = time.time()
@@ -392,12 +405,13 @@ class RobotLink:
                 while not self._for_callbacks and not self._stop.is_set():
                     self._callbacks_due.wait()
                 due, self._for_callbacks = self._for_callbacks, {}
-            for stream, msg in due.items():
-                for callback in list(self._subs.get(stream, ())):
-                    try:
-                        callback(msg)
-                    except Exception:
-                        log.exception("stream listener for %s failed", stream)
+            for stream, values in due.items():
+                for msg in values:
+                    for callback in list(self._subs.get(stream, ())):
+                        try:
+                            callback(msg)
+                        except Exception:
+                            log.exception("stream listener for %s failed", stream)
 
     def _socket(self) -> socket.socket:
         sock = self._sock  # stop() may clear it from another thread

@@ -85,8 +85,9 @@ class Lab:
             if id(link) in self._watched:
                 return
             self._watched.add(id(link))
-        link.subscribe(LOCALIZATION, lambda msg, link=link: self._pose(link, msg, LOCALIZATION))
-        link.subscribe(TELEMETRY, lambda msg, link=link: self._pose(link, msg, TELEMETRY))
+        # every pose, not only the newest: a trajectory must have no gap while the stream thread is busy
+        link.subscribe(LOCALIZATION, lambda msg, link=link: self._pose(link, msg, LOCALIZATION), every=True)
+        link.subscribe(TELEMETRY, lambda msg, link=link: self._pose(link, msg, TELEMETRY), every=True)
         link.subscribe(CAMERA, lambda msg, link=link: self._frame(link, msg))
         link.on_event(lambda event, link=link: self._event(link, event))
 

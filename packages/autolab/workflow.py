@@ -237,9 +237,11 @@ class Runner:
         lights_at_start = {link.name: self.lab.lights(link) for link in assignment.values()}
         last_stop = max((self.agent_stopped_at.get(assignment[s.id].name, 0.0) for s in active), default=0.0)
         time.sleep(max(0.0, last_stop + AIDO_SETTLE_S - time.monotonic()))
-        t0 = time.time()
+        # opening the recording takes a moment (rerun's file sink): before the episode's clock
+        # starts, so that the poses from t0 on are all recorded (a late start read as a gap)
+        recording = EpisodeRecording(folder, list(assignment.values()), time.time(), job_id, index)
+        t0 = recording.t0 = time.time()
         recorder = Recorder(self.lab, list(names.values()), t0)
-        recording = EpisodeRecording(folder, list(assignment.values()), t0, job_id, index)
         try:
             with recorder, recording:
                 def launch(name: str) -> agent_runner.Running:

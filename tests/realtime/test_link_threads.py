@@ -48,3 +48,22 @@ def test_a_failing_stream_callback_does_not_stop_the_others(agent):
     link.subscribe(CAMERA, broken)
     link.subscribe(CAMERA, lambda msg: seen.append(msg.seq))
     assert wait_for(lambda: len(seen) >= 3, 5)
+
+
+def test_a_stream_subscribed_for_every_value_loses_none_behind_a_busy_callback(agent):
+    link = agent.link()
+    assert link.wait_online(10)
+    calls, release = [], threading.Event()
+
+    def busy(msg):  # a slow consumer of every value, as a trajectory recorder under load
+        calls.append(msg.seq)
+        if len(calls) == 1:
+            release.wait(5)
+
+    link.subscribe(CAMERA, busy, every=True)
+    assert wait_for(lambda: calls, 5)  # blocked in its first value
+    first = calls[0]
+    assert wait_for(lambda: link.latest[CAMERA].seq >= first + 5, 5)  # five more arrive meanwhile
+    release.set()
+    assert wait_for(lambda: len(calls) >= 6, 5)
+    assert calls[:6] == list(range(first, first + 6))  # every one, in order: none skipped
