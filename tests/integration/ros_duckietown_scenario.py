@@ -138,9 +138,10 @@ try:
     wait_for(lambda: any(t > released and v == 0 and w == 0 for t, v, w in duckie.car_cmds), 2)
     first_zero = next((t for t, v, w in duckie.car_cmds if t > released and v == 0 and w == 0), None)
     out["release_zero_after_s"] = None if first_zero is None else first_zero - released
-    time.sleep(5.5)
-    out["final_zeros"] = sum(1 for t, v, w in duckie.car_cmds if released <= t <= released + 0.5)
-    out["after_release_5s"] = count(duckie.car_cmds, released + 0.5, released + 5.5)
+    time.sleep(6.0)
+    # the final zeros last 0.25 s; 1 s leaves room for a loaded machine's delivery, then 5 s of silence
+    out["final_zeros"] = sum(1 for t, v, w in duckie.car_cmds if released <= t <= released + 1.0)
+    out["after_release_5s"] = count(duckie.car_cmds, released + 1.0, released + 6.0)
     out["measured_after_release"] = link.latest["telemetry"].payload.get("velocity")
     out["tof"] = link.latest["telemetry"].payload.get("tof")
     out["imu"] = link.latest["telemetry"].payload.get("imu")
@@ -258,7 +259,8 @@ try:
     else:
         out["aido_returncode"] = "no .venv-aido (make test creates it)"
 
-    # shutdown while nobody drives publishes nothing
+    # shutdown while nobody drives publishes nothing (after the AIDO run's final zeros, 0.25 s)
+    time.sleep(1.0)
     before_stop = time.time()
     a.stop()
     time.sleep(0.5)

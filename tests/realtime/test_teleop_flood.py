@@ -162,12 +162,12 @@ def stop_after_bursts(stack: Stack, action: str) -> float:
     sending it until the robot's output read zero. Checks that nothing queued restarts it."""
     ada = Client(stack, "ada")
     seq = drive_until_moving(stack, ada)
-    for burst in range(3):  # 150 events in 1 s: at most 60 of them go on to the robot
+    for burst in range(3):  # 150 events in 0.6 s: at most 36 of them go on to the robot
         for _ in range(50):
             ada.emit("drive", {"robot": ROBOT, "v": 0.2, "omega": 0.0, "seq": seq})
             seq += 1
         if burst < 2:
-            time.sleep(0.5)
+            time.sleep(0.3)  # under the 0.5 s deadman, so that the robot is still moving
     assert stack.output() > 0.15  # still moving: the stop has something to stop
     sent_at = time.monotonic()
     if action == "disconnect":

@@ -107,8 +107,13 @@ def test_process_cpu_measures_this_process_not_the_host():
     busy = sampler.percent()
     ours = (time.process_time() - cpu0) / (time.monotonic() - wall0) * 100  # this process's own CPU time
     assert busy is not None and ours > 5 and abs(busy - ours) < max(10, ours * 0.3), (busy, ours)
+    cpu1, wall1 = time.process_time(), time.monotonic()
     time.sleep(0.6)
-    assert sampler.percent() < 5  # idle again, however busy the host is
+    idle = sampler.percent()
+    # this thread idles; the process's other threads (earlier tests' servers) may not: the
+    # reading must follow this process's own CPU time, whatever the host does
+    ours = (time.process_time() - cpu1) / (time.monotonic() - wall1) * 100
+    assert idle is not None and abs(idle - ours) < max(10, ours * 0.3), (idle, ours)
 
 
 def test_the_cpu_check_names_the_dashboard_process():

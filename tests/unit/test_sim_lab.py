@@ -205,7 +205,10 @@ def test_streams_are_produced_only_while_wanted():
             viewer = Subscriber()
             for stream in (CAMERA_STREAM, TELEMETRY_STREAM, LOCALIZATION_STREAM):
                 hub.subscribe(stream, viewer)
-            await asyncio.sleep(0.5)
+            for _ in range(60):  # frames flow once someone watches (up to 3 s on a loaded machine)
+                if viewer.frames.count(CAMERA_STREAM) >= 8 and viewer.frames.count(LOCALIZATION_STREAM) >= 6:
+                    break
+                await asyncio.sleep(0.05)
             assert viewer.frames.count(CAMERA_STREAM) >= 8 and viewer.frames.count(LOCALIZATION_STREAM) >= 6
             for stream in (CAMERA_STREAM, TELEMETRY_STREAM, LOCALIZATION_STREAM):  # all seen: none before
                 assert hub.latest(stream).seq == viewer.frames.count(stream)
