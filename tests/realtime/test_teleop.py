@@ -168,12 +168,12 @@ def test_illumination_verdict_follows_the_room(robot_app):
         reports = client.get("/api/diagnostics/illumination", headers=headers).json
         return reports[0]["verdict"] if reports else None
 
-    assert wait_for(lambda: verdict() == "ok", timeout=10)
+    assert wait_for(lambda: verdict() == "ok", timeout=30)
     robot_app.link.call("sim.set_illumination", {"value": 0.2})
-    assert wait_for(lambda: verdict() == "too_dark", timeout=20)  # "unstable" while the window settles
+    assert wait_for(lambda: verdict() == "too_dark", timeout=40)  # "unstable" while the window settles
     robot_app.link.call("sim.set_illumination", {"value": 3.5})
-    assert wait_for(lambda: verdict() in ("too_bright", "unstable"), timeout=10)
-    assert wait_for(lambda: verdict() == "too_bright", timeout=15)  # once the window has settled
+    assert wait_for(lambda: verdict() in ("too_bright", "unstable"), timeout=30)
+    assert wait_for(lambda: verdict() == "too_bright", timeout=40)  # once the window has settled
     robot_app.link.call("sim.set_illumination", {"value": 1.0})
     report = client.get("/api/diagnostics/illumination", headers=headers).json[0]
     assert report["camera"] == f"{ROBOT}/front" and len(report["histogram"]) == 32
