@@ -103,19 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     listen = args.listen or ([] if args.aido_fifos else ["unix:robot-agent.sock"])
     try:
         limits = Limits(max_v=args.max_speed, max_omega=args.max_turn, deadman_s=args.deadman)
-        token_file = args.token_file
-        if token_file is None:
-            first_unix = next((a[5:] for a in listen if a.startswith("unix:")), "robot-agent.sock")
-            token_file = Path(first_unix).with_suffix(".token")
+        token_file = args.token_file or default_token_file(listen, "robot-agent.sock")
         token = read_or_create(token_file)
-        tls = None
-        if args.tls_cert or args.tls_key:
-            if not (args.tls_cert and args.tls_key):
-                raise ValueError("--tls-cert and --tls-key go together")
-            tls = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
-            tls.load_cert_chain(args.tls_cert, args.tls_key)
-            print(f"robot-agent: TLS certificate {certificate_fingerprint(args.tls_cert)} (pin it on the dashboard)",
-                  flush=True)
+        tls = tls_context(args)
         backend = make_backend(args)
     except (ValueError, OSError) as exc:
         print(f"robot-agent: {exc}", file=sys.stderr)
@@ -139,6 +129,25 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def default_token_file(listen: list[str], fallback_socket: str) -> Path:
+    """Next to the first Unix socket the agent listens on."""
+    first_unix = next((a[5:] for a in listen if a.startswith("unix:")), fallback_socket)
+    return Path(first_unix).with_suffix(".token")
+
+
+def tls_context(args) -> ssl.SSLContext | None:
+    """The TCP listeners' TLS context, and the fingerprint a dashboard pins."""
+    if not (args.tls_cert or args.tls_key):
+        return None
+    if not (args.tls_cert and args.tls_key):
+        raise ValueError("--tls-cert and --tls-key go together")
+    tls = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+    tls.load_cert_chain(args.tls_cert, args.tls_key)
+    print(f"robot-agent: TLS certificate {certificate_fingerprint(args.tls_cert)} (pin it on the dashboard)",
+          flush=True)
+    return tls
+
+
 def main_lab(args) -> int:
     """A simulated lab: several robots in one world, each its own agent (docs/robot-agent.md)."""
     from .backends.sim.lab_agents import for_robot, robot_names, run_agents
@@ -155,17 +164,9 @@ def main_lab(args) -> int:
             if args.token_file is not None:  # {robot} in it: a token per robot; else one for all
                 token_files.append(Path(str(args.token_file).replace("{robot}", name)))
             else:
-                first_unix = next((a[5:] for a in listen if a.startswith("unix:")), f"{name}.sock")
-                token_files.append(Path(first_unix).with_suffix(".token"))
+                token_files.append(default_token_file(listen, f"{name}.sock"))
         tokens = [read_or_create(f) for f in token_files]
-        tls = None
-        if args.tls_cert or args.tls_key:
-            if not (args.tls_cert and args.tls_key):
-                raise ValueError("--tls-cert and --tls-key go together")
-            tls = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
-            tls.load_cert_chain(args.tls_cert, args.tls_key)
-            print(f"robot-agent: TLS certificate {certificate_fingerprint(args.tls_cert)} (pin it on the dashboard)",
-                  flush=True)
+        tls = tls_context(args)
         backends = make_sim_backends(args, names)
     except (ValueError, OSError) as exc:
         print(f"robot-agent: {exc}", file=sys.stderr)
