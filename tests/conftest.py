@@ -60,6 +60,8 @@ def pytest_sessionfinish(session, exitstatus):
 
 @pytest.fixture
 def make_app(tmp_path):
+    made = []
+
     def _make(packages=(), **overrides):
         data_dir = overrides.pop("data_dir", tmp_path / "data")
         for folder in packages:  # folder packages live in <data_dir>/packages
@@ -67,9 +69,12 @@ def make_app(tmp_path):
         config = load_config(data_dir, **overrides)
         app = create_app(config)
         app.config["TESTING"] = True
+        made.append(app)
         return app
 
-    return _make
+    yield _make
+    for app in made:  # what packages started for it (the Autolab's rerun viewer, its runner) ends with it
+        app.extensions[EXTENSION].registry.shutdown()
 
 
 @pytest.fixture
