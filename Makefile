@@ -8,9 +8,10 @@ PORT   ?= 8000
 ROBOTS ?= 1
 PYTEST_ARGS ?=
 # Debian packages the test suite drives for real: a browser, a Docker engine, the VNC desktop
-# stack, ip/tc for the private network namespaces (scripts/netns-run), and what building
+# stack, ip/tc for the private network namespaces (scripts/netns-run), the scale-out set
+# (nginx, Redis, PostgreSQL; installed without starting their services), and what building
 # code-server's native modules needs.
-TEST_DEBS := chromium docker.io xvfb x11vnc websockify novnc iproute2 \
+TEST_DEBS := chromium docker.io xvfb x11vnc websockify novnc iproute2 nginx redis-server postgresql \
 	build-essential pkg-config libkrb5-dev libx11-dev libxkbfile-dev libsecret-1-dev ripgrep
 CODE_SERVER_VERSION ?= 4.100.3
 CODE_SERVER := .tools/code-server/bin/code-server
@@ -44,7 +45,7 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e ".[test,ros]"
+	$(BIN)/python -m pip install --quiet -e ".[test,ros,scale]"
 	touch $@ $(VENV)/.installed
 
 # duckietown_msgs has no wheel: generate and compile its typesupport into the venv (needs cc/c++)
