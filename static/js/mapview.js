@@ -1,5 +1,7 @@
 // A gd1 map drawn as SVG in metres (y up in the map, down in SVG), and trajectories on it.
-// window.autolabMapView.draw(svg, map) -> {height}; .path(svg, map, points, color) draws one.
+// Shared by the pages that show a map (served by the shell: the Autolab report, the Drive page).
+// window.MapView.draw(svg, map) -> {height}; .path(svg, map, points, color, label) draws one;
+// .robot(svg, map, pose, color) draws (or moves) a robot marker pointing along its yaw.
 (function () {
   "use strict";
   const SVG = "http://www.w3.org/2000/svg";
@@ -61,5 +63,18 @@
     return line;
   }
 
-  window.autolabMapView = { draw, path };
+  function robot(svg, map, pose, color, marker) {
+    const h = map.tiles.length * map.tile_size;
+    const g = marker || el("g", { class: "robot-marker" }, svg);
+    if (!marker) {
+      el("circle", { r: 0.05, fill: color, stroke: "#fff", "stroke-width": 0.01 }, g);
+      el("path", { d: "M 0.02 -0.03 L 0.09 0 L 0.02 0.03 Z", fill: "#fff" }, g);
+    }
+    const deg = -pose.yaw * 180 / Math.PI; // counter-clockwise in the map is clockwise on screen
+    g.setAttribute("transform", `translate(${pose.x} ${h - pose.y}) rotate(${deg})`);
+    return g;
+  }
+
+  window.MapView = { draw, path, robot };
+  window.autolabMapView = window.MapView; // the name the Autolab's report.js uses
 })();
