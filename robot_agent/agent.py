@@ -85,7 +85,7 @@ class Agent:
     def health(self) -> dict[str, Any]:
         from robot_link.host import host_health
 
-        return {"host": host_health(), "battery": self.backend.battery()}
+        return {"host": host_health(), "battery": self.backend.battery(), "sensors": self.backend.sensor_health()}
 
     def state(self) -> dict[str, Any]:
         return {"safety": self.safety.snapshot(), "measured": self.backend.measured(),
@@ -100,6 +100,11 @@ class Agent:
         log.info("safety: %s %s", name, data)
         if name == "estop":  # the robot's own e-stop follows (it stops every publisher)
             self.backend.on_estop(bool(data.get("engaged")), str(data.get("reason", "")))
+        self.publish_event(name, data)
+
+    def publish_event(self, name: str, data: dict) -> None:
+        """An event to every client, from any thread: the deadman fires on the control thread,
+        AIDO LED commands arrive on the endpoint's."""
         event = Event(name=name, at=time.time(), data=data)
         try:
             in_loop = asyncio.get_running_loop() is self._loop
@@ -107,7 +112,7 @@ class Agent:
             in_loop = False
         if in_loop or self._loop is None:
             self.broadcast(event)
-        elif not self._loop.is_closed():  # the deadman fires on the control thread
+        elif not self._loop.is_closed():
             self._loop.call_soon_threadsafe(self.broadcast, event)
 
     # -- life cycle -----------------------------------------------------------------------------

@@ -7,7 +7,6 @@ import asyncio
 import logging
 import ssl
 import sys
-import time
 from pathlib import Path
 
 from .backends.base import CAMERA_STREAM
@@ -84,14 +83,12 @@ def make_backend(args):
 
 
 def make_agent(backend, token: str, limits: Limits):
-    """An Agent for the backend, with the backend's events (collisions, lights) on its link."""
-    from robot_link.protocol import Event
-
+    """An Agent for the backend, with the backend's events (collisions, lights, LEDs) on its link."""
     from .agent import Agent
     from .safety import Safety
 
     agent = Agent(backend, token, Safety(limits))
-    backend.set_event_sink(lambda name, data: agent.broadcast(Event(name=name, at=time.time(), data=data)))
+    backend.set_event_sink(agent.publish_event)
     return agent
 
 

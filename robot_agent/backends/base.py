@@ -11,7 +11,21 @@ CAMERA_STREAM = "camera/front"
 TELEMETRY_STREAM = "telemetry"
 LOCALIZATION_STREAM = "localization"  # poses in the map frame, each with its time (docs/robot-agent.md)
 
+SENSOR_STALE_S = 2.0  # a sensor without new data for this long is a warning in the health
+
 EventSink = Callable[[str, dict], None]
+
+
+def sensor_status(label: str, age_s: float | None, where: str = "") -> dict[str, Any]:
+    """A sensor's health from the age of its newest data (None: none yet); ``where`` says where
+    the data comes from (a topic), for the message."""
+    source = f" ({where})" if where else ""
+    if age_s is None:
+        return {"status": "warn", "age_s": None, "message": f"no {label} data yet{source}"}
+    if age_s > SENSOR_STALE_S:
+        return {"status": "warn", "age_s": round(age_s, 3),
+                "message": f"no {label} data for {age_s:.1f} s{source} (stale after {SENSOR_STALE_S:g} s)"}
+    return {"status": "ok", "age_s": round(age_s, 3), "message": ""}
 
 
 class Backend(ABC):
@@ -50,7 +64,15 @@ class Backend(ABC):
         """Measured velocity {"v", "omega"} and, where known, "pose" {"x", "y", "yaw"}."""
 
     def set_leds(self, leds: dict[str, Any]) -> None:
-        """LED colours (AIDO commands); optional."""
+        """LED colours by name, each {r, g, b} in 0..1 (AIDO commands: leds.clean them); optional."""
+
+    def leds(self) -> dict[str, Any] | None:
+        """The LEDs as last set through the agent (all five names), None where unknown."""
+        return None
+
+    def sensor_health(self) -> dict[str, dict[str, Any]]:
+        """Per sensor (``tof``, ``imu``): {status ok|warn, age_s, message}, for the agent's health."""
+        return {}
 
     def battery(self) -> dict[str, Any] | None:
         """{"percentage": 0-100} where the robot reports it."""

@@ -26,7 +26,8 @@ import time
 from typing import Any
 
 from ..streams import StreamHub
-from .base import CAMERA_STREAM, TELEMETRY_STREAM, Backend
+from . import leds as led_rules
+from .base import CAMERA_STREAM, TELEMETRY_STREAM, Backend, sensor_status
 from .ros_drive import DriveGate, fill
 from .ros_messages import message_class, stamp_seconds, to_map
 from .ros_odometry import WheelOdometry
@@ -35,8 +36,7 @@ from .ros_profiles import DUCKIETOWN, Profile
 log = logging.getLogger("robot_agent.ros")
 REACH_CACHE_S = 0.25  # how long a drive-reach verdict is reused (graph queries cost ~0.1 ms)
 NODE_NAME = "robot_agent_bridge"
-# LEDPattern.rgb_vals order on a Duckiebot, and the AIDO names for them
-LED_ORDER = ("front_left", "back_left", "center", "back_right", "front_right")
+LED_ORDER = led_rules.LED_NAMES  # LEDPattern.rgb_vals order on a Duckiebot, AIDO's names
 NO_ROBOT_NODES = ("no robot nodes found: the ROS 2 graph has only the bridge in it (is the robot's "
                   "stack running, on ROS 2, with the same ROS_DOMAIN_ID? ROS 1 robots need ros1_bridge)")
 
@@ -175,7 +175,7 @@ class RosBackend(Backend):
             payload = {"commanded": {"v": v, "omega": w},
                        "velocity": {"v": speed[0], "omega": speed[1]} if speed else None,
                        "encoders": self._odometry.odometry(), "tof": self._sensor("tof"),
-                       "imu": self._sensor("imu"), "battery": self._sensor("battery", 60), "leds": self._leds}
+                       "imu": self._sensor("imu"), "battery": self._sensor("battery", 60), "leds": self.leds()}
             self._hub.publish(TELEMETRY_STREAM, payload, time.time(), "map")
             await asyncio.sleep(0.1)
 
@@ -263,18 +263,12 @@ class RosBackend(Backend):
 
     def set_leds(self, leds: dict[str, Any]) -> None:
         """LED colours by name (AIDO's: center, front_left, ...; each {r, g, b} in 0..1)."""
-        clean = {}
-        for name, colour in leds.items():
-            if name not in LED_ORDER or not isinstance(colour, dict):
-                continue
-            rgb = [colour.get(k, 0.0) for k in ("r", "g", "b")]
-            if all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in rgb):
-                clean[name] = {k: max(0.0, min(1.0, float(c))) for k, c in zip("rgb", rgb)}
         with self._lock:
-            merged = {**(self._leds or {}), **clean}
+            merged = {**(self._leds or {}), **led_rules.clean(leds)}
             if merged == self._leds:
                 return  # LEDs keep their colour: nothing to say again
             self._leds = merged
+        self.emit("leds", {"robot": self.robot, "leds": self.leds()})
         pub = self._pubs.get("leds") if self.node is not None else None
         if pub is None:
             return
@@ -297,10 +291,26 @@ class RosBackend(Backend):
         v, w = self._commanded
         speed = self._odometry.speed(time.monotonic())
         return {"v": speed[0] if speed else None, "omega": speed[1] if speed else None,
-                "commanded": {"v": v, "omega": w}, "pose": None}
+                "commanded": {"v": v, "omega": w}, "pose": None, "leds": self.leds()}
 
     def odometry(self) -> dict[str, Any] | None:
         return self._odometry.odometry()
+
+    def leds(self) -> dict[str, Any] | None:
+        """As last set through the agent; None before that (the robot's own LEDs are not read back)."""
+        current = self._leds
+        return led_rules.full(current) if current is not None else None
+
+    def sensor_health(self) -> dict[str, dict[str, Any]]:
+        out = {}
+        now = time.monotonic()
+        for role, label in (("tof", "ToF"), ("imu", "IMU")):
+            if self.profile.topic(role) is None:
+                continue  # not bridged by this profile: nothing to expect
+            at = self._sensors.get(role, (None, None))[0]
+            out[role] = {**sensor_status(label, None if at is None else now - at, self.full(role)),
+                         "topic": self.full(role)}
+        return out
 
     def battery(self) -> dict[str, Any] | None:
         value = self._sensor("battery", 60)
@@ -312,11 +322,11 @@ class RosBackend(Backend):
                 "robot.set_leds": self._set_leds_call}
 
     def _set_leds_call(self, params: dict) -> dict:
-        leds = params.get("leds")
-        if not isinstance(leds, dict) or not leds or any(k not in LED_ORDER for k in leds):
-            raise ValueError(f"leds must map LED names ({', '.join(LED_ORDER)}) to {{r, g, b}} in 0..1")
+        leds = led_rules.parse_call(params)  # raises before anything changes
+        if self.profile.topic("leds") is None:
+            raise ValueError("this robot's ROS profile bridges no LEDs (--ros-topic leds=TOPIC)")
         self.set_leds(leds)
-        return {"leds": self._leds, "topic": self.full("leds")}
+        return {"leds": self.leds(), "topic": self.full("leds")}
 
     def _graph(self, params: dict) -> dict:
         node = self.node

@@ -10,7 +10,8 @@ import time
 from typing import Any
 
 from ...streams import StreamHub
-from ..base import CAMERA_STREAM, LOCALIZATION_STREAM, TELEMETRY_STREAM, Backend
+from .. import leds as led_rules
+from ..base import CAMERA_STREAM, LOCALIZATION_STREAM, TELEMETRY_STREAM, Backend, sensor_status
 from .camera import Camera
 from .lab import SimLab
 from .robot import MAX_WHEEL_SPEED
@@ -83,10 +84,25 @@ class SimBackend(Backend):
     def measured(self) -> dict[str, Any]:
         s = self.sim.state
         return {"v": s.v, "omega": s.omega, "pose": {"x": s.x, "y": s.y, "yaw": s.yaw},
-                "collisions": self.lab.collisions(self.robot)}
+                "collisions": self.lab.collisions(self.robot), "leds": self.leds()}
 
     def set_leds(self, leds: dict[str, Any]) -> None:
-        self.sim.state.leds = leds
+        merged = {**self.sim.state.leds, **led_rules.clean(leds)}
+        if merged != self.sim.state.leds:  # AIDO agents repeat their colours every step
+            self.sim.state.leds = merged
+            self.emit("leds", {"robot": self.robot, "leds": self.leds()})
+
+    def leds(self) -> dict[str, Any]:
+        return led_rules.full(self.sim.state.leds)
+
+    def _set_leds_call(self, params: dict) -> dict:
+        self.set_leds(led_rules.parse_call(params))  # raises before anything changes
+        return {"leds": self.leds()}
+
+    def sensor_health(self) -> dict[str, dict[str, Any]]:
+        # the simulated sensors read the physics: their data is as old as the lab's last step
+        age = time.time() - self.lab.stepped_at
+        return {"tof": sensor_status("ToF", age, "the simulator"), "imu": sensor_status("IMU", age, "the simulator")}
 
     def battery(self) -> dict[str, Any]:
         return {"percentage": round(self.sim.state.battery, 2)}
@@ -101,7 +117,7 @@ class SimBackend(Backend):
                 "sim.pause_camera": self._pause_camera, "sim.set_pose": lambda p: lab.place({self.robot: p})[self.robot],
                 "sim.reset": lambda p: lab.reset([self.robot])[self.robot],
                 "lab.robots": lambda p: lab.describe(), "lab.place": lambda p: lab.place(p.get("poses")),
-                "lab.reset": lambda p: lab.reset()}
+                "lab.reset": lambda p: lab.reset(), "robot.set_leds": self._set_leds_call}
 
     # -- controls -------------------------------------------------------------------------------
     def _pause_camera(self, params: dict) -> dict:
@@ -142,7 +158,7 @@ class SimBackend(Backend):
                     "encoders": self.sim.encoders(), "tof": self.sim.tof_range(), "imu": self.sim.imu(),
                     "battery": {"percentage": round(s.battery, 2)}, "illumination": self.illumination,
                     "lights": self.illumination, "collisions": self.lab.collisions(self.robot),
-                    "camera_paused": self.camera_paused, "sim_time": s.t,
+                    "camera_paused": self.camera_paused, "sim_time": s.t, "leds": self.leds(),
                 }, time.time(), "map")
             await asyncio.sleep(1 / TELEMETRY_HZ)
 

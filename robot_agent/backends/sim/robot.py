@@ -88,6 +88,8 @@ class SimRobot:
                  pose: tuple[float, float, float] | None = None):
         self.world = world
         self.rng = np.random.default_rng(seed)
+        # the IMU's noise has its own generator: reading the sensor does not change a run
+        self.imu_rng = np.random.default_rng([seed, 2])
         self.noise = noise
         self.state = RobotState(*(pose or world.start))
 
@@ -162,6 +164,6 @@ class SimRobot:
 
     def imu(self) -> dict:
         s = self.state
-        n = self.rng.normal(0, 0.01, 3)
+        n = self.imu_rng.normal(0, 0.01, 3)
         return {"angular_velocity": [float(n[0]), float(n[1]), s.omega + float(n[2])],
                 "linear_acceleration": [s.accel_x + float(n[0]), float(n[1]), 9.81 + float(n[2])]}
