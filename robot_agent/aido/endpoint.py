@@ -5,8 +5,10 @@ it; the agent reads it (``AIDONODE_DATA_IN``) and writes ``<dir>/<robot>-out``
 (``AIDONODE_DATA_OUT=fifo:...``). Per episode: seed, episode_start, then every 50 ms
 observations (camera JPEG and odometry, with timestamps) and get_commands -> commands, which
 are applied to the robot through the agent's safety rules. A dead, aborting or misbehaving
-agent stops the robot and ends the episode; the endpoint then waits for the next agent. Every
-envelope exchanged is appended to a per-episode log of concatenated CBOR envelopes.
+agent stops the robot and ends the episode; the endpoint then waits for the next agent. Each
+session has pipes of its own: once an agent has attached, ``-in`` is replaced by a fresh FIFO
+and ``-out`` removed, so nothing of one session can reach the next agent. Every envelope
+exchanged is appended to a per-episode log of concatenated CBOR envelopes.
 """
 
 from __future__ import annotations
@@ -93,7 +95,9 @@ class AidoEndpoint:
             log.warning("AIDO session %d ended: %s", session, exc)
         finally:
             out_fh.close()  # the agent sees the end of its input and leaves
-            _drain_until_closed(in_fd, timeout=5.0)  # so the next session never meets it again
+            # its last words are read (a write into a closed pipe would fail its exit); a next
+            # agent meanwhile waits on its fresh pipes (_retire_names), never on these
+            _drain_until_closed(in_fd, timeout=5.0)
             os.close(in_fd)
 
     def _connect(self):
@@ -117,6 +121,7 @@ class AidoEndpoint:
                                           daemon=True)
                 opener.start()
             if writer is not None and reader_box:
+                self._retire_names()
                 return writer, reader_box[0]
             if (writer is not None or opener is not None) and attached_at is None:
                 attached_at = time.monotonic()
@@ -132,6 +137,14 @@ class AidoEndpoint:
         for fd in reader_box:
             os.close(fd)
         return None
+
+    def _retire_names(self) -> None:
+        """This session holds both ends of its pipes: from now on the names lead elsewhere, a
+        fresh ``-in`` and no ``-out`` (the next agent makes its own), so an agent that comes
+        while this session runs or after it ends, however its agent ends, never opens this
+        session's pipes and never reads what was written for another agent."""
+        _fresh_fifo(self.path_in)
+        self.path_out.unlink(missing_ok=True)
 
     def _exchange_capabilities(self, out_fh, in_fd) -> None:
         write_item(out_fh, control("capabilities", {"z2": {"protocol-reflection": True}}))
@@ -255,6 +268,15 @@ def _make_fifo(path: Path) -> None:
         raise RuntimeError(f"{path} exists and is not a FIFO")
     if not path.exists():
         os.mkfifo(path, 0o600)
+
+
+def _fresh_fifo(path: Path) -> None:
+    """A new FIFO under ``path``, in one step (the name never goes missing): whoever has the old
+    one open keeps it, whoever opens the name from now on gets the new one."""
+    spare = path.with_name(f".{path.name}.{os.getpid()}.new")
+    spare.unlink(missing_ok=True)
+    os.mkfifo(spare, 0o600)
+    os.replace(spare, path)
 
 
 def _drain_until_closed(fd: int, timeout: float) -> None:

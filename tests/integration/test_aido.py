@@ -134,3 +134,31 @@ def test_malformed_and_oversized_agent_messages_end_the_episode_cleanly(aido_pyt
     good = run_agent(aido_python, "agent.py", fifos)
     assert good.returncode == 0
     assert wait_for(lambda: any("100 steps, completed" in l for l in episodes(proc)), timeout=10)
+
+
+def test_an_agent_started_while_the_last_one_still_holds_its_pipes_gets_a_session_of_its_own(aido_python, aido_robot):
+    """The ended session's leftovers never reach the next agent: a stalled agent is stuck in its
+    episode, holding both pipes, with an observation it never read; the next agent, started
+    right then (no settle time), is served from its first message in a fresh pair of FIFOs."""
+    proc, link, fifos = aido_robot
+    stuck = subprocess.Popen([sys.executable, str(AGENTS / "bad_agent.py"), "stalled"], cwd=fifos, env=fifo_env(fifos))
+    try:
+        first_log = fifos / "logs" / "db-s1-e1.cbor"
+
+        def observation_sent():
+            try:
+                return any(e.get("topic") == "observations" for e in read_log(first_log))
+            except Exception:  # not written yet, or a half-written envelope
+                return False
+
+        assert wait_for(observation_sent, timeout=20), proc.lines[-5:]
+        good = run_agent(aido_python, "agent.py", fifos)
+        assert good.returncode == 0, good.stderr[-3000:]
+        assert wait_for(lambda: any("db-s2-e1: 100 steps, completed" in l for l in episodes(proc)), timeout=10), \
+            proc.lines[-10:]
+        topics = [e["topic"] for e in read_log(fifos / "logs" / "db-s2-e1.cbor")]
+        assert topics[0] == "episode_start" and topics.count("commands") == 100
+    finally:
+        stuck.kill()
+        stuck.wait()
+    assert "the agent did not answer in time" in "\n".join(proc.lines)

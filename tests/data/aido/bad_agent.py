@@ -1,6 +1,7 @@
 """A misbehaving agent for the endpoint's tests: MODE=garbage answers the handshake and then
 sends a non-map item; MODE=silent answers the handshake and then never answers again;
-MODE=int-compat answers with a topic message whose ``compat`` is a number; MODE=huge starts a
+MODE=stalled answers through episode_start and then reads nothing more (what the robot
+sends next stays in the pipe); MODE=int-compat answers with a topic message whose ``compat`` is a number; MODE=huge starts a
 300 MiB message (and sends 8 MiB of it)."""
 
 import os
@@ -24,7 +25,10 @@ decoder.decode()  # seed
 fout.write(cbor2.dumps({"control": "understood"}) + cbor2.dumps({"control": "over"}))
 fout.flush()
 decoder.decode()  # episode_start
-if mode == "garbage":
+if mode == "stalled":
+    fout.write(cbor2.dumps({"control": "understood"}) + cbor2.dumps({"control": "over"}))
+    fout.flush()
+elif mode == "garbage":
     fout.write(cbor2.dumps({"control": "understood"}) + cbor2.dumps([1, 2, 3]))
     fout.flush()
 elif mode == "int-compat":
