@@ -107,6 +107,28 @@ def main():
     """robot-dashboard: the browser dashboard and IDE gateway for robots."""
 
 
+def _server_options(command):
+    """The production server's settings (``dashboard.server.ServerSettings``); each also from
+    ``DASHBOARD_SERVER_<NAME>`` in the environment (docs/deploy.md)."""
+    from .server import ServerSettings
+
+    helps = {
+        "threads": "Requests served at once, WebSockets and camera viewers included",
+        "timeout": "Seconds before a stuck worker is restarted",
+        "graceful-timeout": "Seconds requests in flight get after SIGTERM",
+        "keepalive": "Seconds an idle HTTP connection is kept open",
+        "limit-request-line": "Longest request line in bytes (longer: 414)",
+        "limit-request-fields": "Most header fields per request (more: 431)",
+        "limit-request-field-size": "Longest header field in bytes (longer: 431)",
+    }
+    for name, text in reversed(helps.items()):
+        field = name.replace("-", "_")
+        command = click.option(f"--{name}", field, type=click.IntRange(min=0 if field == "keepalive" else 1),
+                               default=getattr(ServerSettings, field), show_default=True,
+                               envvar=f"DASHBOARD_SERVER_{field.upper()}", help=text)(command)
+    return command
+
+
 @main.command()
 @data_dir_option
 @click.option("--host", default=None, help="Address to bind (default 127.0.0.1: this machine only)")
@@ -118,15 +140,21 @@ def main():
               help="Robot agent(s) to connect to (repeatable or comma-separated)")
 @click.option("--robot-token-file", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="File with the robot link token")
-def serve(data_dir, host, port, safe_mode, public_url, log_level, robots, robot_token_file):
+@click.option("--max-request-bytes", type=click.IntRange(min=1024), default=None,
+              help="Largest request body in bytes (setting max_request_bytes; larger: 413)")
+@click.option("--dev", is_flag=True, help="Werkzeug's development server instead of gunicorn: for development only")
+@_server_options
+def serve(data_dir, host, port, safe_mode, public_url, log_level, robots, robot_token_file, max_request_bytes,
+          dev, **server):
     """Start the dashboard (prints a setup link while no admin exists)."""
-    from .server import serve as run
+    from .server import ServerSettings, serve as run
 
     addresses = [a.strip() for item in robots for a in item.split(",") if a.strip()] or None
     config = _config(data_dir, host=host, port=port, safe_mode=safe_mode, public_url=public_url,
-                     log_level=log_level, robots=addresses, robot_token_file=robot_token_file)
+                     log_level=log_level, robots=addresses, robot_token_file=robot_token_file,
+                     max_request_bytes=max_request_bytes)
     logging.basicConfig(level=config.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    run(config)
+    run(config, ServerSettings(**server), dev=dev)
 
 
 # -- users ---------------------------------------------------------------------------------------

@@ -1,4 +1,16 @@
-"""``dashboard serve``: build the app, print the first-run setup URL, serve until stopped."""
+"""``dashboard serve``: build the app, print the first-run setup URL, serve until stopped.
+
+The production server is gunicorn with its threaded worker (gthread): one worker process,
+because Socket.IO sessions, robot links and camera fan-outs live in one process, and many
+threads, because every WebSocket, MJPEG viewer and long-poll holds one for as long as it lasts
+(a thread is started only when all others are busy, so the limit costs nothing while idle).
+The app is built in the worker (nothing of it runs in the small master process, which only
+restarts the worker if it dies). ``--dev`` serves on Werkzeug's development server instead.
+
+Stopping (SIGTERM, or Ctrl-C): the robots are stopped before anything else, in the worker's
+signal handler itself; then gunicorn stops accepting, the Socket.IO clients are disconnected
+and the packages shut down, requests in flight get up to ``graceful_timeout`` to finish, and
+the database is closed last."""
 
 from __future__ import annotations
 
@@ -6,38 +18,50 @@ import logging
 import signal
 import socket
 import sys
+import threading
+import time
+from dataclasses import asdict, dataclass
 
-from werkzeug.serving import WSGIRequestHandler
-
-from .app import create_app
-from .auth import setup_link
 from .config import Config
-from .state import EXTENSION
-from .web.access_log import AccessLogFilter
 
 log = logging.getLogger("dashboard")
+
+
+@dataclass(frozen=True)
+class ServerSettings:
+    """The production server's settings (docs/deploy.md explains each)."""
+
+    threads: int = 512  # concurrent requests, long-lived ones included (WebSockets, MJPEG viewers)
+    timeout: int = 30  # s: the worker is restarted if its main loop is stuck this long
+    graceful_timeout: int = 8  # s: after SIGTERM, for requests in flight (below Docker's 10 s)
+    keepalive: int = 5  # s: an idle HTTP/1.1 connection is kept this long for its next request
+    limit_request_line: int = 4094  # bytes of "GET /path?query HTTP/1.1" (longer: 414)
+    limit_request_fields: int = 100  # header fields per request (more: 431)
+    limit_request_field_size: int = 8190  # bytes per header field (larger: 431)
+
+    @property
+    def worker_connections(self) -> int:
+        """Open connections at most: the busy ones (threads) and as many idle kept-alive ones."""
+        return 2 * self.threads
 
 
 def base_url(config: Config) -> str:
     if config.public_url:
         return config.public_url.rstrip("/")
+    return f"http://{_host_port(config)}"
+
+
+def _host_port(config: Config) -> str:
     host = f"[{config.host}]" if ":" in config.host else config.host
-    return f"http://{host}:{config.port}"
+    return f"{host}:{config.port}"
 
 
-class _RequestHandler(WSGIRequestHandler):
-    """No Nagle delay: a Socket.IO binary event is two WebSocket frames, and a camera part is
-    several writes; with Nagle each would wait for the peer's delayed ACK (~40 ms)."""
+def _build(config: Config):
+    """The app, ready to serve: what ``serve`` prints first, then the robot links start."""
+    from .app import create_app
+    from .auth import setup_link
+    from .state import EXTENSION
 
-    def setup(self):
-        super().setup()
-        try:
-            self.connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        except OSError:
-            pass  # not TCP
-
-
-def serve(config: Config) -> None:
     app = create_app(config)
     st = app.extensions[EXTENSION]
     for pkg in st.registry.all_described():
@@ -49,23 +73,192 @@ def serve(config: Config) -> None:
     if token:
         print("No admin account exists yet. Open this single-use link to create one:", flush=True)
         print(f"  {url}/setup?token={token}", flush=True)
+    return app, st
+
+
+def _start_robots(st) -> None:
+    st.robots.start()
+    for link in st.robots.links:
+        print(f"connecting to robot agent at {link.address}", flush=True)
+
+
+class _Shutdown:
+    """The stop sequence of one serving process, each step once, in order."""
+
+    def __init__(self, st):
+        self.st = st
+        self._robots_stopped = threading.Lock()
+        self._robots_done = False
+        self._rest: threading.Thread | None = None
+
+    def stop_robots(self) -> None:
+        """First of all: no command reaches a robot once this returns."""
+        with self._robots_stopped:
+            if not self._robots_done:
+                self._robots_done = True
+                self.st.robots.stop()
+                print("robot links closed (robots stopped)", file=sys.stderr, flush=True)
+
+    def end_sessions(self) -> None:
+        """After the robots: the Socket.IO clients are told to go and the packages end what they
+        serve (camera streams, proxied IDEs...), so that long-lived requests finish quickly."""
+        if self._rest is None:
+            self._rest = threading.Thread(target=self._end_sessions, name="shutdown", daemon=True)
+            self._rest.start()
+
+    def _end_sessions(self) -> None:
+        try:
+            self.st.socketio.server.eio.disconnect()  # every client of this process
+        except Exception:
+            log.exception("disconnecting the Socket.IO clients failed")
+        self.st.registry.shutdown()
+
+    def finish(self) -> None:
+        """Last: after the server stopped serving."""
+        self.stop_robots()
+        if self._rest is None:
+            self._end_sessions()
+        else:
+            self._rest.join(10)
+        self.st.db.dispose()
+        print("robot-dashboard stopped", file=sys.stderr, flush=True)
+
+
+# -- production: gunicorn ------------------------------------------------------------------------
+
+def gunicorn_options(config: Config, settings: ServerSettings) -> dict:
+    """Every gunicorn setting ``serve`` uses (its own defaults for all others)."""
+    debug = config.log_level == "debug"
+    return {
+        "bind": [_host_port(config)],
+        "workers": 1,  # Socket.IO sessions and robot links live in one process (scale-out: docs/deploy.md)
+        "worker_class": "gthread",
+        "threads": settings.threads,
+        "worker_connections": settings.worker_connections,
+        "timeout": settings.timeout,
+        "graceful_timeout": settings.graceful_timeout,
+        "keepalive": settings.keepalive,
+        "limit_request_line": settings.limit_request_line,
+        "limit_request_fields": settings.limit_request_fields,
+        "limit_request_field_size": settings.limit_request_field_size,
+        # X-Forwarded-* are trusted only as the dashboard's proxy_fix setting says, never by gunicorn
+        "forwarded_allow_ips": "",
+        "control_socket_disable": True,  # no control socket under $HOME: the process is stopped by signals
+        "loglevel": "debug" if debug else config.log_level,
+        "errorlog": "-",
+        "accesslog": "-" if debug else None,  # as before: access lines only with --log-level debug
+        "proc_name": "robot-dashboard",
+    }
+
+
+def _gunicorn_app(config: Config, settings: ServerSettings):
+    from gunicorn.app.base import BaseApplication
+
+    class DashboardServer(BaseApplication):
+        """gunicorn, configured here and not from files or GUNICORN_CMD_ARGS."""
+
+        shutdown: _Shutdown | None = None
+
+        def load_config(self):
+            for name, value in gunicorn_options(config, settings).items():
+                self.cfg.set(name, value)
+            self.cfg.set("post_worker_init", self._worker_ready)
+            self.cfg.set("worker_int", self._worker_interrupted)
+            self.cfg.set("worker_exit", self._worker_exit)
+
+        def load(self):  # in the worker process
+            app, st = _build(config)
+            self.shutdown = _Shutdown(st)
+            return app
+
+        def _worker_ready(self, worker):
+            shutdown = self.shutdown
+            gunicorn_term = signal.getsignal(signal.SIGTERM)  # the worker's: stop accepting, finish requests
+
+            def on_term(signum, frame):
+                shutdown.stop_robots()  # before anything else
+                gunicorn_term(signum, frame)
+                shutdown.end_sessions()
+
+            signal.signal(signal.SIGTERM, on_term)
+            signal.siginterrupt(signal.SIGTERM, False)  # as gunicorn has it: requests' system calls go on
+            _start_robots(shutdown.st)
+
+        def _worker_interrupted(self, worker):  # SIGINT/SIGQUIT: gunicorn exits at once after this
+            if self.shutdown is not None:
+                self.shutdown.stop_robots()
+
+        def _worker_exit(self, arbiter, worker):
+            if self.shutdown is not None:
+                self.shutdown.finish()
+                _exit_despite_stuck_requests()
+
+    return DashboardServer()
+
+
+def _exit_despite_stuck_requests(grace_s: float = 1.0) -> None:
+    """The worker's request threads are not daemons, and Python waits for them at exit: a
+    request still streaming after the graceful timeout (a viewer, a proxied WebSocket) would
+    keep the process until the master kills it. Everything the process owns is closed by now."""
+    deadline = time.monotonic() + grace_s
+    for thread in threading.enumerate():
+        if thread is not threading.current_thread() and not thread.daemon:
+            thread.join(max(0.0, deadline - time.monotonic()))
+    stuck = [t.name for t in threading.enumerate() if t is not threading.current_thread() and not t.daemon and t.is_alive()]
+    if stuck:
+        import os
+
+        log.warning("%d request(s) still running at exit: ending them", len(stuck))
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
+
+
+# -- development: Werkzeug -----------------------------------------------------------------------
+
+def _serve_dev(config: Config) -> None:
+    from werkzeug.serving import WSGIRequestHandler
+
+    from .web.access_log import AccessLogFilter
+
+    class NoDelayHandler(WSGIRequestHandler):
+        """No Nagle delay: a Socket.IO binary event is two WebSocket frames, and a camera part
+        is several writes; with Nagle each would wait for the peer's delayed ACK (~40 ms)."""
+
+        def setup(self):
+            super().setup()
+            try:
+                self.connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            except OSError:
+                pass  # not TCP
+
+    app, st = _build(config)
+    print("development server (--dev): Werkzeug, not for production; "
+          "`dashboard serve` without --dev runs gunicorn", flush=True)
+    shutdown = _Shutdown(st)
 
     def _stop(signum, _frame):
+        shutdown.stop_robots()  # before anything else
         raise SystemExit(0)
 
     signal.signal(signal.SIGTERM, _stop)
     logging.getLogger("werkzeug").addFilter(AccessLogFilter())  # no colour codes, polls once a minute
-    st.robots.start()
-    for link in st.robots.links:
-        print(f"connecting to robot agent at {link.address}", flush=True)
+    _start_robots(st)
     try:
         st.socketio.run(app, host=config.host, port=config.port, allow_unsafe_werkzeug=True,
                         log_output=config.log_level == "debug", use_reloader=False,
-                        request_handler=_RequestHandler)
+                        request_handler=NoDelayHandler)
     except (KeyboardInterrupt, SystemExit):
         pass
     finally:
-        st.robots.stop()
-        st.registry.shutdown()
-        st.db.dispose()
-        print("robot-dashboard stopped", file=sys.stderr, flush=True)
+        shutdown.finish()
+
+
+def serve(config: Config, settings: ServerSettings | None = None, dev: bool = False) -> None:
+    if dev:
+        _serve_dev(config)
+        return
+    settings = settings or ServerSettings()
+    log.debug("server settings: %s", asdict(settings))
+    _gunicorn_app(config, settings).run()

@@ -1,4 +1,7 @@
-"""Start the real ``dashboard serve`` in its own process group, and stop it (tests only)."""
+"""Start the real ``dashboard serve`` in its own process group, and stop it (tests only).
+
+``LiveServer`` runs what ``dashboard serve`` runs by default: gunicorn (a master process and one
+worker, both in the group). Pass ``"--dev"`` for Werkzeug's development server."""
 
 from __future__ import annotations
 
@@ -57,10 +60,10 @@ class LiveServer:
             if self.proc.poll() is not None:
                 raise RuntimeError("dashboard exited:\n" + "\n".join(self.lines))
             try:
-                if requests.get(self.url + "/healthz", timeout=1).status_code == 200:
+                if requests.get(self.url + "/healthz", timeout=2).status_code == 200:
                     return
-            except requests.ConnectionError:
-                pass
+            except requests.RequestException:
+                pass  # not listening yet, or gunicorn's worker is still building the app
             time.sleep(0.1)
         self.stop()
         raise RuntimeError("dashboard did not become ready:\n" + "\n".join(self.lines))

@@ -11,8 +11,17 @@ connection's own writes (engine.io pings, other events, replies) share a lock wi
 and first finish a partly sent one, so frames never interleave with other messages.
 permessage-deflate is not negotiated: the big messages are JPEGs.
 
-Only for the threading async mode on Werkzeug (simple-websocket); anywhere else, and for
-clients on HTTP long-polling, ``channel()`` returns None and callers emit as usual."""
+Only for the threading async mode (simple-websocket) on gunicorn or Werkzeug, the servers of
+``dashboard serve``; anywhere else, and for clients on HTTP long-polling, ``channel()`` returns
+None and callers emit as usual.
+
+Library internals relied on (no public way exists), pinned to exact versions in pyproject.toml
+and checked by tests/serving/test_library_contracts.py, which fails loudly when they change:
+python-engineio's table of async helpers ``Server._async`` and its ``"websocket"`` class (how the
+class is built and called, and that ``app.__self__`` of its handler is the engine.io Socket);
+python-socketio's manager ``_generate_ack_id`` and ``callbacks`` (acknowledgements of direct
+writes run the callbacks python-socketio would); simple-websocket reading the client's socket
+from the environ key each server documents and writing its frames with ``sock.send``."""
 
 from __future__ import annotations
 
@@ -23,7 +32,7 @@ import socket
 import threading
 import time
 
-from engineio.async_drivers._websocket_wsgi import SimpleWebSocketWSGI
+from .raw_connection import environ_socket
 
 RECV_BYTES = 65536
 log = logging.getLogger("dashboard.realtime")
@@ -408,17 +417,18 @@ class DirectEmitter:
         self._reader = _Reader()
         self._server = socketio.server
         eio = self._server.eio
-        if eio.async_mode == "threading":  # engine.io has no public hook for its WebSocket class
-            eio._async = {**eio._async, "websocket": self._websocket_class()}
+        if eio.async_mode == "threading":
+            # engine.io has no public hook for its WebSocket class (pinned: see the module's doc)
+            eio._async = {**eio._async, "websocket": self._websocket_class(eio._async["websocket"])}
 
-    def _websocket_class(self):
+    def _websocket_class(self, base):
         sockets, reader = self._sockets, self._reader
 
-        class RegisteringWebSocket(SimpleWebSocketWSGI):
+        class RegisteringWebSocket(base):
             """Registers each connection's socket under its engine.io sid while it lives."""
 
             def __call__(self, environ, start_response):
-                sock = environ.get("werkzeug.socket")
+                key, sock = environ_socket(environ)
                 eio_sid = getattr(getattr(self.app, "__self__", None), "sid", None)  # Socket._websocket_handler
                 if sock is None or eio_sid is None:
                     return super().__call__(environ, start_response)
@@ -428,11 +438,11 @@ class DirectEmitter:
                 # no permessage-deflate: the big messages are JPEG frames, which do not compress
                 environ = {k: v for k, v in environ.items() if k != "HTTP_SEC_WEBSOCKET_EXTENSIONS"}
                 try:
-                    return super().__call__({**environ, "werkzeug.socket": guarded}, start_response)
+                    return super().__call__({**environ, key: guarded}, start_response)
                 finally:
                     if sockets.get(eio_sid) is guarded:
                         del sockets[eio_sid]
-                    guarded.detach()  # before Werkzeug closes the socket
+                    guarded.detach()  # before the server closes the socket
 
         return RegisteringWebSocket
 

@@ -14,6 +14,8 @@ from urllib.parse import quote, unquote
 import simple_websocket
 from flask import Response, abort, request, stream_with_context
 
+from dashboard.api import served_directly
+
 HOP_BY_HOP = {"connection", "keep-alive", "proxy-authenticate", "proxy-authorization", "te", "trailer",
               "transfer-encoding", "upgrade", "host", "content-length"}
 DASHBOARD_COOKIES = {"rd_session", "rd_embed", "session"}
@@ -133,21 +135,6 @@ def forward_http(port: int, subpath: str, prefix: str, on_activity: Callable[[],
     return resp
 
 
-class _UpgradedResponse(Response):
-    """Returned after a WebSocket ended: the server must not write an HTTP response on it."""
-
-    def __init__(self, mode: str):
-        super().__init__()
-        self.mode = mode
-
-    def __call__(self, environ, start_response):
-        if self.mode == "werkzeug":
-            raise ConnectionError("websocket closed")  # Werkzeug then drops the connection quietly
-        if self.mode == "gunicorn":
-            raise StopIteration()
-        return []
-
-
 def forward_websocket(port: int, subpath: str, still_allowed: Callable[[], bool],
                       on_activity: Callable[[], None]) -> Response:
     offered = [p.strip() for p in request.headers.get("Sec-WebSocket-Protocol", "").split(",") if p.strip()]
@@ -189,4 +176,4 @@ def forward_websocket(port: int, subpath: str, still_allowed: Callable[[], bool]
     finally:
         upstream.close()
         pump.join(2.0)
-    return _UpgradedResponse(client.mode)
+    return served_directly()  # the WebSocket ended: the server writes nothing more on it
