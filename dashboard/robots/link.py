@@ -63,7 +63,11 @@ class RobotLink:
         self._arrivals: dict[str, deque[tuple[float, int]]] = {}  # stream -> recent (time, bytes), for rates
         self._new_data = threading.Condition()
         self.events: deque[Event] = deque(maxlen=100)
+        # stream -> its callbacks; a stream is subscribed on the wire while it has a key here,
+        # which stays while a callback, a plain subscribe(stream) or an on-demand reader needs it
         self._subs: dict[str, list[Callable[[Data], None]]] = {}
+        self._plain: set[str] = set()  # streams subscribed without a callback (subscribe(stream))
+        self._subs_lock = threading.RLock()  # Subscribe/Unsubscribe leave in the order decided
         self._for_callbacks: dict[str, list[Data]] = {}  # stream -> values its callbacks have not seen
         self._every: set[str] = set()  # streams whose callbacks get every value, not only the newest
         self._callbacks_due = threading.Condition()
@@ -124,17 +128,24 @@ class RobotLink:
         stream thread hands callbacks only the newest value; with ``every`` the stream's
         callbacks get each value in order (at most EVERY_PENDING waiting), for streams where
         each sample matters, such as poses that make a trajectory."""
-        first = stream not in self._subs
-        if every:
-            self._every.add(stream)
-        listeners = self._subs.setdefault(stream, [])
-        if callback is not None:
-            listeners.append(callback)
-        if first and self.online:
-            try:
-                self._send(Subscribe(stream=stream))
-            except LinkError:
-                pass  # the link just dropped: the subscription is recorded and sent again on reconnect
+        with self._subs_lock:
+            if every:
+                self._every.add(stream)
+            if callback is None:
+                self._plain.add(stream)
+            self._open(stream, callback)
+
+    def _open(self, stream: str, callback=None) -> None:
+        with self._subs_lock:
+            first = stream not in self._subs
+            listeners = self._subs.setdefault(stream, [])
+            if callback is not None:
+                listeners.append(callback)
+            if first and self.online:
+                try:
+                    self._send(Subscribe(stream=stream))
+                except LinkError:
+                    pass  # the link just dropped: the subscription is recorded and sent again on reconnect
 
     def wanted(self, stream: str, wait_s: float = 0.5) -> Data | None:
         """The newest value of ``stream``, received only while someone reads it: the first read
@@ -142,10 +153,11 @@ class RobotLink:
         the link unsubscribes ON_DEMAND_IDLE_S after the last read. For telemetry: decoding 20
         messages a second that nobody looks at costs a small robot's dashboard more than
         serving a camera viewer."""
-        first = stream not in self._on_demand
-        self._on_demand[stream] = time.monotonic()
-        if first:
-            self.subscribe(stream)
+        with self._subs_lock:
+            first = stream not in self._on_demand
+            self._on_demand[stream] = time.monotonic()
+            if first:
+                self._open(stream)
         msg = self.latest.get(stream)
         if (msg is None and wait_s > 0 and self.online and stream in self.description.get("streams", {})
                 and threading.current_thread() is not self._thread):  # the link thread cannot wait for itself
@@ -153,16 +165,31 @@ class RobotLink:
         return msg
 
     def unsubscribe(self, stream: str, callback=None) -> None:
-        listeners = self._subs.get(stream)
-        if listeners is None:
-            return
-        if callback in listeners:
-            listeners.remove(callback)
-        if callback is None or not listeners:
+        """End one subscription: ``callback``'s, or without one the plain ``subscribe(stream)``.
+        The stream keeps coming while another callback, a plain subscription or an on-demand
+        reader (``wanted``, until it goes idle) still needs it."""
+        with self._subs_lock:
+            listeners = self._subs.get(stream)
+            if listeners is None:
+                return
+            if callback is None:
+                self._plain.discard(stream)
+            elif callback in listeners:
+                listeners.remove(callback)
+            self._close_if_unneeded(stream)
+
+    def _close_if_unneeded(self, stream: str) -> bool:
+        with self._subs_lock:
+            if self._subs.get(stream) or stream in self._plain or stream in self._on_demand:
+                return False
             self._subs.pop(stream, None)
             self._every.discard(stream)
             if self.online:
-                self._send(Unsubscribe(stream=stream))
+                try:
+                    self._send(Unsubscribe(stream=stream))
+                except LinkError:
+                    pass  # offline: nothing to end; a reconnect subscribes only what is recorded
+            return True
 
     def wait_newer(self, stream: str, after_seq: int, timeout: float) -> Data | None:
         """The newest value of ``stream`` with a sequence number other than ``after_seq``
@@ -346,11 +373,12 @@ class RobotLink:
                     log.warning("bad message from %s: %s", self.name, exc.message)
 
     def _drop_unread(self, now: float) -> None:
-        for stream, last_read in list(self._on_demand.items()):
-            if now - last_read > ON_DEMAND_IDLE_S and not self._subs.get(stream):  # no listener either
-                del self._on_demand[stream]
-                self.unsubscribe(stream)
-                self.latest.pop(stream, None)  # an old value must not read as the current one
+        with self._subs_lock:
+            for stream, last_read in list(self._on_demand.items()):
+                if now - last_read > ON_DEMAND_IDLE_S:
+                    del self._on_demand[stream]
+                    if self._close_if_unneeded(stream):  # no callback or plain subscriber either
+                        self.latest.pop(stream, None)  # an old value must not read as the current one
 
     def _dispatch(self, msg) -> None:
         if isinstance(msg, Data):
