@@ -19,12 +19,12 @@ Library internals relied on (no public way exists), pinned to exact versions in 
 and checked by tests/serving/test_library_contracts.py, which fails loudly when they change:
 python-engineio's table of async helpers ``Server._async`` and its ``"websocket"`` class (how the
 class is built and called, and that ``app.__self__`` of its handler is the engine.io Socket);
-python-socketio's manager ``_generate_ack_id`` and ``callbacks`` (acknowledgements of direct
-writes run the callbacks python-socketio would); simple-websocket reading the client's socket
-from the environ key each server documents and writing its frames with ``sock.send``."""
+simple-websocket reading the client's socket from the environ key of each server and writing
+its frames with ``sock.send``. Acknowledgement ids of direct writes are this module's own."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import select
@@ -287,23 +287,32 @@ class BinaryEvent:
 
 
 class _DirectAcks:
-    """Takes the acknowledgements of one client namespace's direct writes out of its input."""
+    """The acknowledgements of one client namespace's direct writes: their ids and callbacks,
+    taken out of the client's input (python-socketio never sees them)."""
 
-    def __init__(self, manager, sid: str):
-        self.manager, self.sid = manager, sid
-        self.ids: set[int] = set()  # issued for direct writes, not yet acknowledged
+    # Far above python-socketio's own acknowledgement ids for this client (they count from 1),
+    # and exact in a JavaScript number.
+    FIRST_ID = 1 << 40
+
+    def __init__(self):
+        self.callbacks: dict[int, object] = {}  # issued for direct writes, not yet acknowledged
+        self._ids = itertools.count(self.FIRST_ID)
+
+    def issue(self, callback) -> int:
+        ack_id = next(self._ids)
+        self.callbacks[ack_id] = callback
+        return ack_id
 
     def __call__(self, rest: bytes) -> bool:  # rest: b"<id>[...]"
         digits = rest[:rest.find(b"[")]
         ack_id = int(digits) if digits.isdigit() else None
-        if ack_id not in self.ids:
+        if ack_id not in self.callbacks:
             return False  # not ours: python-socketio handles it
         self.forget(ack_id)
         return True
 
     def forget(self, ack_id: int, *, call: bool = True) -> None:
-        self.ids.discard(ack_id)
-        callback = self.manager.callbacks.get(self.sid, {}).pop(ack_id, None)
+        callback = self.callbacks.pop(ack_id, None)
         if callback is not None and call:
             callback()
 
@@ -311,10 +320,10 @@ class _DirectAcks:
 class Channel:
     """One client of one namespace, reached directly."""
 
-    def __init__(self, manager, sid: str, namespace: str, sock: GuardedSocket):
-        self._manager, self.sid, self.sock = manager, sid, sock
+    def __init__(self, sid: str, namespace: str, sock: GuardedSocket):
+        self.sid, self.sock = sid, sock
         prefix = f"43{namespace}," if namespace != "/" else "43"  # engine.io message, socket.io ACK
-        self._acks = sock.ack_handler(prefix.encode(), lambda: _DirectAcks(manager, sid))
+        self._acks = sock.ack_handler(prefix.encode(), _DirectAcks)
 
     @property
     def closed(self) -> bool:
@@ -326,8 +335,7 @@ class Channel:
     def send(self, event: BinaryEvent, callback) -> int | None:
         """Write ``event`` now, ``callback()`` to run on the client's acknowledgement; its
         acknowledgement id, or None if the socket is busy or closed (then nothing was sent)."""
-        ack_id = self._manager._generate_ack_id(self.sid, callback)
-        self._acks.ids.add(ack_id)
+        ack_id = self._acks.issue(callback)
         try:
             sent = self.sock.send_nowait(event.frames(ack_id))
         except OSError:
@@ -451,7 +459,10 @@ class DirectEmitter:
         process over an upgraded WebSocket; otherwise None (emit as usual)."""
         eio_sid = self._server.manager.eio_sid_from_sid(sid, namespace)
         sock = self._sockets.get(eio_sid) if eio_sid else None
-        eio_socket = self._server.eio.sockets.get(eio_sid) if sock else None
-        if eio_socket is None or not eio_socket.upgraded or eio_socket.upgrading:
+        if sock is None:
             return None
-        return Channel(self._server.manager, sid, namespace, sock)
+        try:
+            upgraded = self._server.transport(sid, namespace) == "websocket"  # not while upgrading
+        except KeyError:  # gone meanwhile
+            return None
+        return Channel(sid, namespace, sock) if upgraded else None
