@@ -71,6 +71,8 @@ class ExerciseError(ValueError):
 def load_file(path: Path) -> Exercise:
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ExerciseError(f"{path.name}: not UTF-8 text (byte {exc.start}); save the file as UTF-8") from exc
     except (OSError, yaml.YAMLError) as exc:
         raise ExerciseError(f"{path.name}: cannot read: {exc}") from exc
     try:

@@ -30,7 +30,7 @@ def dashboard_setup(package):
     from .views import create_api, create_mount
 
     tool = tool_of(package)
-    package.add_mount(create_mount(tool))
+    package.add_mount(create_mount(tool, package))
     package.add_blueprint(create_api(tool, package))
 
 

@@ -34,7 +34,15 @@ def _create(conn) -> None:
         "expires_at REAL NOT NULL, used INTEGER NOT NULL DEFAULT 0)"))
 
 
-MIGRATIONS = [Migration(1, "platforms, logins, launches, one-time codes", _create)]
+def _login_binding(conn) -> None:
+    # how a login is bound to the browser that started it ("cookie" or "storage", see binding.py),
+    # and the initiation's parameters (to start it again in a new window)
+    conn.execute(text("ALTER TABLE lti_logins ADD COLUMN binding TEXT NOT NULL DEFAULT 'cookie'"))
+    conn.execute(text("ALTER TABLE lti_logins ADD COLUMN params TEXT NOT NULL DEFAULT '{}'"))
+
+
+MIGRATIONS = [Migration(1, "platforms, logins, launches, one-time codes", _create),
+              Migration(2, "a login's browser binding and initiation parameters", _login_binding)]
 
 PLATFORM_FIELDS = ("id", "issuer", "client_id", "deployment_ids", "auth_login_url", "auth_token_url",
                    "jwks_url", "learner_role", "created_at")
@@ -89,13 +97,15 @@ class Store:
             return [_platform(r) for r in conn.execute(text("SELECT * FROM lti_platforms ORDER BY id")).mappings()]
 
     # -- OIDC logins ----------------------------------------------------------------------------
-    def new_login(self, platform_id: int, ttl_s: float) -> tuple[str, str]:
+    def new_login(self, platform_id: int, ttl_s: float, binding: str, params: dict) -> tuple[str, str]:
         state, nonce = secrets.token_urlsafe(32), secrets.token_urlsafe(32)
         now = self.clock()
         with self.db.transaction() as conn:
             conn.execute(text("DELETE FROM lti_logins WHERE expires_at < :now"), {"now": now - 3600})
-            conn.execute(text("INSERT INTO lti_logins (state, nonce, platform_id, expires_at) VALUES (:s, :n, :p, :e)"),
-                         {"s": state, "n": nonce, "p": platform_id, "e": now + ttl_s})
+            conn.execute(text(
+                "INSERT INTO lti_logins (state, nonce, platform_id, expires_at, binding, params) "
+                "VALUES (:s, :n, :p, :e, :b, :q)"),
+                {"s": state, "n": nonce, "p": platform_id, "e": now + ttl_s, "b": binding, "q": json.dumps(params)})
         return state, nonce
 
     def use_login(self, state: str) -> dict[str, Any] | None:
@@ -107,7 +117,9 @@ class Store:
             if not taken:
                 return None
             row = conn.execute(text("SELECT * FROM lti_logins WHERE state = :s"), {"s": state}).mappings().first()
-            return dict(row)
+        data = dict(row)
+        data["params"] = json.loads(data["params"])
+        return data
 
     # -- launches -------------------------------------------------------------------------------
     def add_launch(self, platform_id: int, user: str, sub: str, exercise: str, ags: dict) -> str:

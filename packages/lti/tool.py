@@ -97,23 +97,24 @@ class Tool:
                 f"the platform {issuer!r} is registered several times; it must send its client_id")
         return candidates[0]
 
-    def begin_login(self, issuer: str, client_id: str | None, login_hint: str, target_link_uri: str,
-                    message_hint: str | None, redirect_uri: str) -> str:
-        """The URL of the platform's authorization endpoint to send the browser to."""
-        if not login_hint:
+    def begin_login(self, params: dict, binding: str, redirect_uri: str) -> tuple[str, str, str]:
+        """(the URL of the platform's authorization endpoint to send the browser to, the login's
+        state, its nonce). ``params`` are the initiation's (iss, client_id, login_hint,
+        target_link_uri, lti_message_hint, lti_deployment_id), kept to start it again."""
+        if not params.get("login_hint"):
             raise launch.LaunchRefused("the login initiation names no login_hint")
-        platform = self.find_platform(issuer, client_id)
-        state, nonce = self.store.new_login(platform["id"], LOGIN_TTL_S)
-        params = {"scope": "openid", "response_type": "id_token", "response_mode": "form_post", "prompt": "none",
-                  "client_id": platform["client_id"], "redirect_uri": redirect_uri, "login_hint": login_hint,
-                  "state": state, "nonce": nonce}
-        if message_hint:
-            params["lti_message_hint"] = message_hint
+        platform = self.find_platform(params.get("iss", ""), params.get("client_id"))
+        state, nonce = self.store.new_login(platform["id"], LOGIN_TTL_S, binding, params)
+        query = {"scope": "openid", "response_type": "id_token", "response_mode": "form_post", "prompt": "none",
+                 "client_id": platform["client_id"], "redirect_uri": redirect_uri, "login_hint": params["login_hint"],
+                 "state": state, "nonce": nonce}
+        if params.get("lti_message_hint"):
+            query["lti_message_hint"] = params["lti_message_hint"]
         base = platform["auth_login_url"]
-        return base + ("&" if "?" in base else "?") + urllib.parse.urlencode(params)
+        return base + ("&" if "?" in base else "?") + urllib.parse.urlencode(query), state, nonce
 
-    def complete_launch(self, state: str, id_token: str) -> tuple[dict, dict]:
-        """(platform, claims) of a valid launch; the login state is used up either way."""
+    def complete_launch(self, state: str, id_token: str) -> tuple[dict, dict, dict]:
+        """(platform, claims, login) of a valid launch; the login state is used up either way."""
         login = self.store.use_login(state or "")
         if login is None:
             raise launch.LaunchRefused(
@@ -122,7 +123,7 @@ class Tool:
         if platform is None:
             raise launch.LaunchRefused("the platform of this login is no longer registered")
         claims = launch.validate(id_token, platform, login["nonce"], self.jwks)
-        return platform, claims
+        return platform, claims, login
 
     def learner(self, platform: dict, claims: dict) -> dict:
         """The learner's account: one per (platform, sub), with the platform's learner role."""

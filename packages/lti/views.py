@@ -3,11 +3,16 @@ pick, an exercise's stable URL and its "open in a new window" handoff (mount ``/
 the REST routes of the admin page and the exercise page (``/api/lti/``).
 
 A launch arrives as a cross-site form post inside the course's iframe, where the browser may
-send no cookies at all: nothing here uses a cookie. The launch's own signed id_token and the
-single-use login state authenticate it; the learner's page then carries a short-lived
-credential of its own (``data-grant``), sent as a bearer token and in Socket.IO's connect data."""
+send no cookies at all. The launch's own signed id_token and the single-use login state
+authenticate it; the state is bound to the browser that started the login (binding.py: the
+platform's postMessage storage, else a state cookie, else a new window); the learner's page
+then carries a short-lived credential of its own (``data-grant``), sent as a bearer token and in
+Socket.IO's connect data, never a cookie."""
 
 from __future__ import annotations
+
+import hmac
+import urllib.parse
 
 from flask import Blueprint, current_app, jsonify, make_response, redirect, render_template, request, url_for
 from pydantic import Field
@@ -16,7 +21,8 @@ from dashboard.api import (ApiBlueprint, ApiModel, Forbidden, allow_framing_from
                            external_credential, external_url, public)
 
 from .launch import AGS_CLAIM, CLAIM, DEEP_LINKING, DL_CLAIM, LaunchRefused, deep_linking_response
-from .tool import CREDENTIAL_TTL_S, DEEP_LINK_TTL_S, WINDOW_CODE_TTL_S, Tool, origin_of
+from .binding import COOKIE, STORAGE, cookie_name, storage_key, storage_target
+from .tool import CREDENTIAL_TTL_S, DEEP_LINK_TTL_S, LOGIN_TTL_S, WINDOW_CODE_TTL_S, Tool, origin_of
 
 AUTHOR_ROLES = ("#Instructor", "#ContentDeveloper", "#Administrator")
 
@@ -27,73 +33,175 @@ def tool_urls() -> dict[str, str]:
             "exercise_url": external_url("lti_mount.exercise_link", exercise_id="EXERCISE")}
 
 
-def _refused(tool: Tool, reason: str, status: int = 400):
+LOGIN_PARAMS = ("iss", "client_id", "login_hint", "target_link_uri", "lti_message_hint", "lti_deployment_id",
+                "lti_storage_target")
+
+
+def _refused(tool: Tool, package, reason: str, status: int = 400):
     allow_framing_from(sorted({o for p in tool.store.platforms() for o in tool.frame_origins(p)}))
     current_app.logger.info("LTI launch refused: %s", reason)
-    return render_template("lti/refused.html", reason=reason, page=None, grant=None), status
+    return render_template("lti/refused.html", package=package, reason=reason, page=None, grant=None), status
 
 
-def _exercise_id_from(target: str) -> str | None:
-    prefix = external_url("lti_mount.exercise_link", exercise_id="X")[:-1]
-    return target[len(prefix):] if target.startswith(prefix) and "/" not in target[len(prefix):] else None
+def tool_target(target: str) -> str | None:
+    """The exercise a course's target link names, None for the launch URL itself; a link that is
+    not one of this tool's launch URLs is refused (a course must not send learners elsewhere)."""
+    launch_url = external_url("lti_mount.launch_view")
+    exercise_url = external_url("lti_mount.exercise_link", exercise_id="EXERCISE")
+    if not target:
+        raise LaunchRefused("the course names no target link (target_link_uri)")
+    got, ours = urllib.parse.urlsplit(target), urllib.parse.urlsplit(launch_url)
+    prefix = urllib.parse.urlsplit(exercise_url).path[: -len("EXERCISE")]
+    if (got.scheme, got.netloc.lower()) == (ours.scheme, ours.netloc.lower()):
+        if got.path == ours.path:
+            return None
+        rest = urllib.parse.unquote(got.path[len(prefix):]) if got.path.startswith(prefix) else ""
+        if rest and "/" not in rest:
+            return rest
+    raise LaunchRefused(f"the course's target link {target} is not a launch URL of this tool "
+                        f"(the launch URL {launch_url} or an exercise URL {exercise_url})")
 
 
-def _exercise_page(tool: Tool, launch_id: str, user: str, frame_origins: list[str], window: bool):
+def _launch_exercise(claims: dict) -> str:
+    """The exercise of a resource link launch: its target link's, or the custom ``exercise``
+    parameter (deep-linked items carry both, and they must agree)."""
+    named = tool_target(claims.get(CLAIM + "target_link_uri", ""))
+    custom = (claims.get(CLAIM + "custom") or {}).get("exercise")
+    if named and custom and named != custom:
+        raise LaunchRefused(f"the course's target link names exercise {named!r} and its custom parameter {custom!r}")
+    if not (named or custom):
+        raise LaunchRefused("the course's link names no exercise (an exercise URL or the custom parameter exercise)")
+    return custom or named
+
+
+def _exercise_page(tool: Tool, package, launch_id: str, user: str, frame_origins: list[str], window: bool):
     found = tool.store.launch(launch_id)
     exercise = tool.exercise(found["exercise"])
     credential = external_credential(user, CREDENTIAL_TTL_S, f"lti {exercise.id}")
     window_code = None if window else tool.store.new_code("window", {"launch": launch_id}, WINDOW_CODE_TTL_S)
     allow_framing_from(frame_origins)
     return render_template(
-        "lti/exercise.html", page=None, grant=credential, exercise=exercise, launch=found,
+        "lti/exercise.html", package=package, page=None, grant=credential, exercise=exercise, launch=found,
         check_url=url_for("lti.run_check", launch_id=launch_id) if exercise.check else None,
         window_url=url_for("lti_mount.open_window", code=window_code) if window_code else None,
         in_window=window)
 
 
-def create_mount(tool: Tool) -> Blueprint:
+def create_mount(tool: Tool, package) -> Blueprint:
     bp = Blueprint("lti_mount", __name__)
+
+    def refused(reason: str, status: int = 400):
+        return _refused(tool, package, reason, status)
+
+    def relogin_url(params: dict) -> str:
+        kept = {k: v for k, v in params.items() if k != "lti_storage_target"}  # a new window has no platform frame
+        return url_for("lti_mount.relogin", code=tool.store.new_code("relogin", kept, LOGIN_TTL_S))
+
+    def start_login(params: dict):
+        """Send the browser to the platform, the login bound to it (binding.py)."""
+        tool_target(params.get("target_link_uri", ""))
+        target = storage_target(params.get("lti_storage_target"))
+        platform = tool.find_platform(params.get("iss", ""), params.get("client_id"))
+        auth_url, state, _nonce = tool.begin_login(params, STORAGE if target else COOKIE,
+                                                   external_url("lti_mount.launch_view"))
+        if target:
+            allow_framing_from(tool.frame_origins(platform))
+            return render_template("lti/storage.html", package=package, page=None, grant=None, mode="put",
+                                   target=target, origin=origin_of(platform["auth_login_url"]),
+                                   key=storage_key(state), value=state, next_url=auth_url,
+                                   fallback_url=relogin_url(params))
+        resp = redirect(auth_url, code=302)
+        resp.set_cookie(cookie_name(state), state, max_age=LOGIN_TTL_S, path=url_for("lti_mount.launch_view"),
+                        secure=True, httponly=True, samesite="None")
+        return resp
 
     @bp.route("/login", methods=["GET", "POST"])
     @cross_site_form
     @public
     def login():
-        params = request.values
+        params = {k: request.values.get(k) for k in LOGIN_PARAMS if request.values.get(k)}
         try:
-            target = tool.begin_login(params.get("iss", ""), params.get("client_id"), params.get("login_hint", ""),
-                                      params.get("target_link_uri", ""), params.get("lti_message_hint"),
-                                      external_url("lti_mount.launch_view"))
+            return start_login(params)
         except LaunchRefused as exc:
-            return _refused(tool, str(exc))
-        return redirect(target, code=302)
+            return refused(str(exc))
+
+    @bp.route("/relogin/<code>")
+    @public
+    def relogin(code: str):
+        """The login again, top-level in a new window, where the state cookie is first-party."""
+        params = tool.store.use_code(code, "relogin")
+        if params is None:
+            return refused("this link was already used or has expired; open the exercise from the course again")
+        try:
+            return start_login(params)
+        except LaunchRefused as exc:
+            return refused(str(exc))
+
+    def accept(platform: dict, claims: dict, exercise_id: str | None):
+        """A launch bound to this browser: the deep-linking picker, or the learner's exercise."""
+        if claims[CLAIM + "message_type"] == DEEP_LINKING:
+            roles = claims.get(CLAIM + "roles") or []
+            if not any(r.endswith(AUTHOR_ROLES) for r in roles):
+                return refused("only a course's instructors or content developers pick exercises", 403)
+            code = tool.store.new_code("deep_link", {"platform": platform["id"], "claims": claims}, DEEP_LINK_TTL_S)
+            allow_framing_from(tool.frame_origins(platform))
+            found, errors = tool.exercises()
+            return render_template("lti/deep_link.html", package=package, page=None, grant=None,
+                                   exercises=sorted(found.values(), key=lambda e: e.title),
+                                   code=code, pick_url=url_for("lti_mount.deep_link_pick"))
+        if exercise_id not in tool.exercises()[0]:
+            return refused(f"the course links to exercise {exercise_id!r}, which this dashboard does not have", 404)
+        learner = tool.learner(platform, claims)
+        launch_id = tool.store.add_launch(platform["id"], learner["name"], str(claims["sub"]), exercise_id,
+                                          claims.get(AGS_CLAIM) or {})
+        return _exercise_page(tool, package, launch_id, learner["name"], tool.frame_origins(platform), window=False)
 
     @bp.route("/launch", methods=["POST"])
     @cross_site_form
     @public
     def launch_view():
+        state = request.form.get("state", "")
         try:
-            platform, claims = tool.complete_launch(request.form.get("state", ""), request.form.get("id_token", ""))
+            platform, claims, login = tool.complete_launch(state, request.form.get("id_token", ""))
+            if claims[CLAIM + "message_type"] == DEEP_LINKING:
+                if claims.get(CLAIM + "target_link_uri"):
+                    tool_target(claims[CLAIM + "target_link_uri"])
+                exercise_id = None
+            else:
+                exercise_id = _launch_exercise(claims)
         except LaunchRefused as exc:
-            return _refused(tool, str(exc))
-        if claims[CLAIM + "message_type"] == DEEP_LINKING:
-            roles = claims.get(CLAIM + "roles") or []
-            if not any(r.endswith(AUTHOR_ROLES) for r in roles):
-                return _refused(tool, "only a course's instructors or content developers pick exercises", 403)
-            code = tool.store.new_code("deep_link", {"platform": platform["id"], "claims": claims}, DEEP_LINK_TTL_S)
+            return refused(str(exc))
+        params = login["params"]
+        if login["binding"] == STORAGE:  # the page asks the platform's storage, then confirms
+            code = tool.store.new_code("launch", {"platform": platform["id"], "claims": claims, "state": state,
+                                                  "exercise": exercise_id}, LOGIN_TTL_S)
             allow_framing_from(tool.frame_origins(platform))
-            found, errors = tool.exercises()
-            return render_template("lti/deep_link.html", page=None, grant=None,
-                                   exercises=sorted(found.values(), key=lambda e: e.title),
-                                   code=code, pick_url=url_for("lti_mount.deep_link_pick"))
-        target = claims.get(CLAIM + "target_link_uri", "")
-        exercise_id = (claims.get(CLAIM + "custom") or {}).get("exercise") or _exercise_id_from(target)
-        if not exercise_id or exercise_id not in tool.exercises()[0]:
-            return _refused(
-                tool, f"the course links to no exercise of this dashboard ({target or 'no target link'})", 404)
-        learner = tool.learner(platform, claims)
-        launch_id = tool.store.add_launch(platform["id"], learner["name"], str(claims["sub"]), exercise_id,
-                                          claims.get(AGS_CLAIM) or {})
-        return _exercise_page(tool, launch_id, learner["name"], tool.frame_origins(platform), window=False)
+            return render_template("lti/storage.html", package=package, page=None, grant=None, mode="get",
+                                   target=storage_target(params.get("lti_storage_target")),
+                                   origin=origin_of(platform["auth_login_url"]), key=storage_key(state), value=state,
+                                   code=code, confirm_url=url_for("lti_mount.confirm_launch"),
+                                   fallback_url=relogin_url(params))
+        if not hmac.compare_digest(request.cookies.get(cookie_name(state), ""), state):
+            allow_framing_from(tool.frame_origins(platform))
+            current_app.logger.info("LTI launch without its state cookie: offering a new window")
+            return render_template("lti/unconfirmed.html", package=package, page=None, grant=None,
+                                   relogin_url=relogin_url(params)), 400
+        resp = make_response(accept(platform, claims, exercise_id))
+        resp.delete_cookie(cookie_name(state), path=url_for("lti_mount.launch_view"), secure=True, httponly=True,
+                           samesite="None")
+        return resp
+
+    @bp.route("/launch/confirm", methods=["POST"])
+    @public
+    def confirm_launch():
+        """The storage page's answer (same origin only: a package mount's writes): the platform's
+        storage in this browser holds the login's state."""
+        data = tool.store.use_code(request.form.get("code", ""), "launch")
+        if data is None:
+            return refused("this launch was already used or has expired; open the exercise from the course again")
+        if not hmac.compare_digest(request.form.get("state", ""), data["state"]):
+            return refused("this launch was not started in this browser; open the exercise from the course again")
+        return accept(tool.platform(data["platform"]), data["claims"], data["exercise"])
 
     @bp.route("/deep-link", methods=["POST"])
     @cross_site_form
@@ -101,11 +209,11 @@ def create_mount(tool: Tool) -> Blueprint:
     def deep_link_pick():
         session = tool.store.use_code(request.form.get("code", ""), "deep_link")
         if session is None:
-            return _refused(tool, "this exercise picker was already used or has expired; start again from the course")
+            return refused("this exercise picker was already used or has expired; start again from the course")
         platform = tool.platform(session["platform"])
         exercise = tool.exercises()[0].get(request.form.get("exercise", ""))
         if exercise is None:
-            return _refused(tool, "pick one of the exercises listed", 422)
+            return refused("pick one of the exercises listed", 422)
         item = {"type": "ltiResourceLink", "title": exercise.title,
                 "url": external_url("lti_mount.exercise_link", exercise_id=exercise.id),
                 "custom": {"exercise": exercise.id}}
@@ -114,8 +222,8 @@ def create_mount(tool: Tool) -> Blueprint:
                                 "resourceId": exercise.id}
         jwt_text = deep_linking_response(session["claims"], platform, [item], tool.key.sign)
         return_url = session["claims"][DL_CLAIM]["deep_link_return_url"]
-        resp = make_response(render_template("lti/deep_link_return.html", page=None, grant=None, jwt=jwt_text,
-                                             exercise=exercise, return_url=return_url))
+        resp = make_response(render_template("lti/deep_link_return.html", package=package, page=None, grant=None,
+                                             jwt=jwt_text, exercise=exercise, return_url=return_url))
         # this one page posts a form to the course (the dashboard's policy allows only its own)
         resp.headers["Content-Security-Policy"] = (
             "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self'; base-uri 'none'; "
@@ -134,16 +242,16 @@ def create_mount(tool: Tool) -> Blueprint:
     def exercise_link(exercise_id: str):
         """The exercise's stable URL: the course's target link. Opened directly, it says how."""
         exercise = tool.exercise(exercise_id)
-        return render_template("lti/exercise_link.html", page=None, grant=None, exercise=exercise)
+        return render_template("lti/exercise_link.html", package=package, page=None, grant=None, exercise=exercise)
 
     @bp.route("/window/<code>")
     @public
     def open_window(code: str):
         data = tool.store.use_code(code, "window")
         if data is None:
-            return _refused(tool, "this link was already used or has expired; open the exercise from the course again")
+            return refused("this link was already used or has expired; open the exercise from the course again")
         found = tool.store.launch(data["launch"])
-        return _exercise_page(tool, found["id"], found["user"], [], window=True)
+        return _exercise_page(tool, package, found["id"], found["user"], [], window=True)
 
     return bp
 

@@ -25,6 +25,26 @@ DL = "https://purl.imsglobal.org/spec/lti-dl/claim/deep_linking_settings"
 SCORE_SCOPE = "https://purl.imsglobal.org/spec/lti-ags/scope/score"
 
 
+STORAGE_FRAME = "lti-storage"
+STORAGE_IFRAME = f'<iframe name="{STORAGE_FRAME}" src="/storage" hidden></iframe>'
+STORAGE_PAGE = """<!doctype html><title>storage</title><script>
+window.addEventListener("message", (ev) => {
+  const d = ev.data || {};
+  if (ev.origin !== "TOOL_ORIGIN" || !d.message_id) return;
+  const reply = (extra) => ev.source.postMessage(
+    Object.assign({subject: d.subject + ".response", message_id: d.message_id, key: d.key}, extra), ev.origin);
+  if (d.subject === "lti.put_data") {
+    localStorage.setItem("lti:" + d.key, d.value);
+    reply({value: d.value});
+  } else if (d.subject === "lti.get_data") {
+    reply({value: localStorage.getItem("lti:" + d.key)});
+  } else {
+    reply({error: {code: "unsupported_subject", message: "not supported: " + d.subject}});
+  }
+});
+</script>"""
+
+
 class Platform:
     def __init__(self, client_id: str = "tool-1", deployment_id: str = "dep-1", hostname: str = "127.0.0.1"):
         self.port = free_port()  # it listens on 127.0.0.1; "localhost" names another site for a browser
@@ -39,6 +59,7 @@ class Platform:
         self.deep_link_responses: list[dict] = []
         self.access_tokens: set[str] = set()
         self.issued: list[dict] = []  # every id_token's claims, newest last
+        self.forged_fields: dict = {}  # a launch form /forged-form posts (someone else's)
         self.app = self._make_app()
         self.server = make_server("127.0.0.1", self.port, self.app, threaded=True)
         self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
@@ -85,11 +106,15 @@ class Platform:
         return {"keys": [{**jwk, "kid": self.kid, "alg": "RS256", "use": "sig"}]}
 
     def login_start_url(self, user: str = "alice", exercise: str = "drive-a-square",
-                        message_hint: str | None = None) -> str:
-        """What a course page links to: the tool's OIDC login initiation."""
-        target = self.tool_launch_url.replace("/lti/launch", f"/lti/exercise/{exercise}")
+                        message_hint: str | None = None, target: str | None = None,
+                        storage_target: str | None = None) -> str:
+        """What a course page links to: the tool's OIDC login initiation (with the name of its
+        client-side storage frame when the page has one)."""
+        target = target or self.tool_launch_url.replace("/lti/launch", f"/lti/exercise/{exercise}")
         query = {"iss": self.url, "login_hint": user, "target_link_uri": target, "client_id": self.client_id,
                  "lti_message_hint": message_hint or exercise, "lti_deployment_id": self.deployment_id}
+        if storage_target:
+            query["lti_storage_target"] = storage_target
         return self.tool_login_url + "?" + urllib.parse.urlencode(query)
 
     # -- the web side -------------------------------------------------------------------------
@@ -157,8 +182,32 @@ class Platform:
 
         @app.get("/course/<exercise>")
         def course(exercise):
-            src = html.escape(self.login_start_url(request.args.get("user", "alice"), exercise))
+            """A course unit framing the tool; ``?storage=0``: a platform without client-side storage."""
+            storage = request.args.get("storage", "1") == "1"
+            src = html.escape(self.login_start_url(request.args.get("user", "alice"), exercise,
+                                                   storage_target=STORAGE_FRAME if storage else None))
             return (f"<!doctype html><title>Course unit</title><h1>Course unit: {html.escape(exercise)}</h1>"
-                    f'<iframe id="tool" src="{src}" width="1000" height="700" allow="fullscreen"></iframe>')
+                    + (STORAGE_IFRAME if storage else "")
+                    + f'<iframe id="tool" src="{src}" width="1000" height="700" allow="fullscreen"></iframe>')
+
+        @app.get("/storage")
+        def storage():
+            """LTI client-side postMessage storage: the platform's first-party frame keeps the
+            tool's values (per browser), answering only the tool's origin."""
+            tool_origin = "/".join(self.tool_launch_url.split("/")[:3])
+            return STORAGE_PAGE.replace("TOOL_ORIGIN", tool_origin)
+
+        @app.get("/forged")
+        def forged():
+            """A course page on which someone else's launch form is posted into the frame (login CSRF)."""
+            return ("<!doctype html><title>Forged</title><h1>Forged launch</h1>" + STORAGE_IFRAME
+                    + '<iframe id="tool" name="tool" src="/forged-form" width="1000" height="700"></iframe>')
+
+        @app.get("/forged-form")
+        def forged_form():
+            fields = "".join(f'<input type="hidden" name="{k}" value="{html.escape(v)}">'
+                             for k, v in self.forged_fields.items())
+            return (f'<!doctype html><form id="f" method="post" action="{html.escape(self.tool_launch_url)}">'
+                    f'{fields}</form><script>document.getElementById("f").submit()</script>')
 
         return app

@@ -31,6 +31,7 @@ class Lti:
     def __init__(self, server: LiveServer, platform: Platform):
         self.server, self.platform = server, platform
         self.baseline: set[str] = set()
+        self.cookies: dict[str, str] = {}  # what a browser keeps from the tool's login responses
 
     def reset(self) -> None:
         """Between tests (one server and platform per module, for time): the platform's test
@@ -40,6 +41,7 @@ class Lti:
         p.scores.clear()
         p.deep_link_responses.clear()
         self.baseline = set(self.all_accounts())
+        self.cookies.clear()
 
     def all_accounts(self) -> list[str]:
         with sqlite3.connect(self.server.data_dir / "dashboard.db") as conn:
@@ -50,9 +52,10 @@ class Lti:
         return sorted(set(self.all_accounts()) - self.baseline)
 
     def start_login(self, **kw) -> requests.Response:
-        """A browser without cookies: the course's link to the tool's login initiation."""
+        """The course's link to the tool's login initiation, top-level: the state cookie is kept."""
         resp = requests.get(self.platform.login_start_url(**kw), allow_redirects=False, timeout=10)
         assert resp.status_code == 302, resp.text
+        self.cookies.update(resp.cookies.get_dict())
         return resp
 
     def authenticate(self, login: requests.Response) -> dict:
@@ -64,9 +67,13 @@ class Lti:
         assert action == self.platform.tool_launch_url
         return fields
 
-    def launch(self, fields: dict) -> requests.Response:
-        return requests.post(self.platform.tool_launch_url, data=fields, timeout=30,
-                             headers={"Origin": self.platform.url, "Sec-Fetch-Site": "cross-site"})
+    def launch(self, fields: dict, cookies: bool = True) -> requests.Response:
+        """The platform's form post to the launch URL; with the login's cookies, as a browser sends
+        them (requests' own jar would not send a Secure cookie over http)."""
+        headers = {"Origin": self.platform.url, "Sec-Fetch-Site": "cross-site"}
+        if cookies and self.cookies:
+            headers["Cookie"] = "; ".join(f"{k}={v}" for k, v in self.cookies.items())
+        return requests.post(self.platform.tool_launch_url, data=fields, timeout=30, headers=headers)
 
 
 def start_world(tmp_path_factory, platform: Platform):

@@ -100,6 +100,16 @@ def test_exercise_definitions_name_the_file_and_field_of_an_error(tmp_path):
     assert json_schema()["properties"]["robot"]
 
 
+def test_a_file_that_is_not_utf8_is_named_and_the_others_still_load(tmp_path):
+    (tmp_path / "latin1.yaml").write_bytes("id: latin1\ntitle: Caf\xe9\npages: [drive]\n".encode("latin-1"))
+    (tmp_path / "graded-score.yaml").write_text((EXERCISES / "graded-score.yaml").read_text())
+    with pytest.raises(ExerciseError, match=r"^latin1.yaml: not UTF-8 text \(byte 21\)"):
+        load_file(tmp_path / "latin1.yaml")
+    found, errors = load_all(tmp_path)
+    assert set(found) == {"graded-score"}
+    assert errors == ["latin1.yaml: not UTF-8 text (byte 21); save the file as UTF-8"]
+
+
 def test_external_credentials_are_only_for_external_accounts(lti_app):
     from dashboard.api import Conflict, Forbidden, Invalid, external_account, external_credential
 

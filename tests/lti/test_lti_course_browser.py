@@ -1,8 +1,10 @@
 """The course's view, in a real Chromium with third-party cookies blocked: a course page on the
 platform's origin (localhost, another site than the dashboard's 127.0.0.1) frames the tool; the
-launch runs inside the iframe, the learner sees the exercise, its realtime connection comes
+launch runs inside the iframe (its state bound to the browser through the platform's
+client-side postMessage storage), the learner sees the exercise, its realtime connection comes
 up with the tab's credential, the check's grade reaches the platform by AGS, and "open in a new
-window" works."""
+window" works. Without the platform's storage the frame offers a new window, where the login's
+cookie is first-party; someone else's launch form posted into the frame is refused."""
 
 from __future__ import annotations
 
@@ -62,5 +64,50 @@ def test_a_course_page_launches_the_exercise_in_an_iframe_and_gets_the_grade(cou
         expect(popup.get_by_role("heading", name="A graded exercise (test)")).to_be_visible(timeout=15000)
         expect(popup.locator("#connection-status")).to_have_attribute("data-state", "online", timeout=15000)
         assert errors == []
+    finally:
+        context.close()
+
+
+def test_without_the_platforms_storage_the_exercise_opens_in_a_new_window(course, chromium):
+    from playwright.sync_api import expect
+
+    context = chromium.new_context()
+    try:
+        page = context.new_page()
+        page.goto(f"{course.platform.url}/course/graded-score?user=yann&storage=0")
+        tool = page.frame_locator("#tool")
+        # the frame's state cookie is third-party there, so the browser did not send it back
+        expect(tool.get_by_role("heading", name="This exercise needs a new window")).to_be_visible(timeout=15000)
+        with context.expect_page() as popup_info:
+            tool.get_by_role("link", name="Open the exercise in a new window").click()
+        popup = popup_info.value
+        expect(popup.get_by_role("heading", name="A graded exercise (test)")).to_be_visible(timeout=15000)
+        expect(popup.locator("#connection-status")).to_have_attribute("data-state", "online", timeout=15000)
+    finally:
+        context.close()
+
+
+def test_someone_elses_launch_posted_into_the_frame_is_refused(course, chromium):
+    """Login CSRF with the storage: the attacker's own completed login, posted in the victim's browser."""
+    import re
+
+    import requests
+    from lti_platform import STORAGE_FRAME
+    from playwright.sync_api import expect
+
+    before = set(course.all_accounts())
+    start = requests.get(course.platform.login_start_url(user="mallory", exercise="graded-score",
+                                                         storage_target=STORAGE_FRAME), timeout=10).text
+    auth_url = re.search(r'data-next="([^"]+)"', start).group(1).replace("&amp;", "&")
+    form = requests.get(auth_url, timeout=10).text
+    course.platform.forged_fields = dict(re.findall(r'name="(id_token|state)" value="([^"]+)"', form))
+    context = chromium.new_context()
+    try:
+        page = context.new_page()
+        page.goto(f"{course.platform.url}/forged")
+        tool = page.frame_locator("#tool")
+        expect(tool.locator("#lti-storage-status")).to_contain_text("not started in this browser", timeout=15000)
+        expect(tool.get_by_role("link", name="Open the exercise in a new window")).to_be_visible()
+        assert set(course.all_accounts()) == before
     finally:
         context.close()

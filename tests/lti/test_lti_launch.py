@@ -172,8 +172,9 @@ def test_a_wrong_message_type_or_version_is_refused(lti):
 
 
 def test_a_login_from_an_unregistered_platform_is_refused(lti):
-    resp = requests.get(lti.platform.tool_login_url, params={"iss": "https://evil.example", "login_hint": "x"},
-                        timeout=10)
+    resp = requests.get(lti.platform.tool_login_url, params={
+        "iss": "https://evil.example", "login_hint": "x",
+        "target_link_uri": lti.platform.tool_launch_url}, timeout=10)
     _refused(lti, resp, "is not registered here")
 
 
