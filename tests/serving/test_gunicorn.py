@@ -1,0 +1,70 @@
+"""`dashboard serve` on its production server (gunicorn, gthread), as a real process: a start
+without the development server's warnings, request limits that refuse and keep serving, and
+both camera fast paths (MJPEG on the raw socket, Socket.IO frames written directly)."""
+
+from __future__ import annotations
+
+import time
+
+import psutil
+import requests
+from helpers import wait_for
+from serving_support import Watcher, first_mjpeg_part, raw_request, viewer_token
+
+DEV_WARNINGS = ("Werkzeug appears to be used in a production deployment", "This is a development server",
+                "Do not use it in a production deployment")
+
+
+def test_a_normal_start_is_gunicorn_with_one_worker_and_no_development_server(live_server):
+    server = live_server()
+    log = "\n".join(server.lines)
+    assert "Using worker: gthread" in log and "Listening at: http://127.0.0.1:" in log, log
+    assert not any(w in log for w in DEV_WARNINGS), log
+    assert len(psutil.Process(server.proc.pid).children()) == 1  # one worker: the sessions live in it
+    assert requests.get(server.url + "/login", timeout=5).status_code == 200
+
+
+def test_dev_is_werkzeug_and_says_it_is_for_development(live_server):
+    server = live_server("--dev")
+    log = "\n".join(server.lines)
+    assert "development server (--dev)" in log and "gthread" not in log, log
+    assert requests.get(server.url + "/login", timeout=5).status_code == 200
+
+
+def test_oversized_requests_are_refused_and_the_server_goes_on(live_server):
+    server = live_server("--limit-request-field-size", "4096", "--max-request-bytes", "65536")
+    too_long_line = b"GET /" + b"a" * 5000 + b" HTTP/1.1\r\nHost: x\r\n\r\n"
+    assert raw_request(server, too_long_line).startswith(b"HTTP/1.1 414")
+    big_field = b"GET / HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * 5000 + b"\r\n\r\n"
+    assert raw_request(server, big_field).startswith(b"HTTP/1.1 431")
+    many_fields = b"GET / HTTP/1.1\r\nHost: x\r\n" + b"".join(b"X-%d: 1\r\n" % i for i in range(150)) + b"\r\n"
+    assert raw_request(server, many_fields).startswith(b"HTTP/1.1 431")
+    big_body = requests.post(server.url + "/login", data=b"a" * 100_000, timeout=10,
+                             headers={"Content-Type": "application/x-www-form-urlencoded"})
+    assert big_body.status_code == 413
+    for _ in range(3):
+        assert requests.get(server.url + "/healthz", timeout=5).status_code == 200
+    assert not any("Traceback" in line for line in server.lines), "\n".join(server.lines)
+
+
+def test_both_camera_fast_paths_under_gunicorn(live_server, agent):
+    server = live_server("--robot", agent.address, "--robot-token-file", str(agent.token_file))
+    token = viewer_token(server)
+    jpeg = first_mjpeg_part(server, token, timeout=15)  # the fan-out wrote the viewer's socket
+    assert len(jpeg) > 1000
+    watchers = [Watcher(server, token) for _ in range(3)]
+    for w in watchers:
+        # the connection went through the direct writes' WebSocket class (gunicorn.socket wrapped)
+        assert "permessage-deflate" not in w.handshake_headers.get("sec-websocket-extensions", "")
+    time.sleep(2.0)
+    counts = [len(w.frames) for w in watchers]
+    for w in watchers:
+        assert len(w.frames) >= 30, counts  # about 30 fps over 2 s, on a loaded machine
+        seqs = [f["seq"] for f in w.frames]
+        assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+        assert all(f["data"][:2] == b"\xff\xd8" and f["data"][-2:] == b"\xff\xd9" for f in w.frames)
+    for w in watchers:
+        w.close()
+    assert wait_for(lambda: requests.get(server.url + "/healthz", timeout=5).ok, 5)
+    log = "\n".join(server.lines)
+    assert "Traceback" not in log and "Error handling request" not in log, log
