@@ -75,6 +75,9 @@ def evaluate(settings, dashboard: dict, robots: list[dict], cameras: list[dict],
         out.append({"id": f"{rid}.temperature", "name": f"{rid} temperature", "value": hottest,
                     "status": grade(hottest, s.temperature_warn_c, s.temperature_fail_c),
                     "message": "degrees C, hottest sensor"})
+        out += sensor_checks(rid, r.get("sensors"))
+        if r.get("ros") is not None:
+            out += ros_checks(rid, r["ros"])
     for cam in cameras:  # a stream that stopped (sim streams; ROS topics behind them)
         age = cam["age_s"]
         watched = cam["online"] and cam.get("watched", True)
@@ -89,4 +92,54 @@ def evaluate(settings, dashboard: dict, robots: list[dict], cameras: list[dict],
     stamp = time.time()
     for check in out:
         check["t"] = stamp
+    return out
+
+
+SENSOR_NAMES = {"tof": "ToF", "imu": "IMU"}
+
+
+def sensor_checks(rid: str, sensors: dict | None) -> list[dict]:
+    """A check per sensor the agent's health reports: warn when its data stopped (stale)."""
+    out = []
+    for key, sensor in sorted((sensors or {}).items()):
+        if not isinstance(sensor, dict):
+            continue
+        status = sensor.get("status")
+        out.append({"id": f"{rid}.{key}", "name": f"{rid} {SENSOR_NAMES.get(key, key)}", "value": sensor.get("age_s"),
+                    "status": status if status in ("ok", "warn", "fail") else "unknown",
+                    "message": sensor.get("message") or "seconds since its newest data"})
+    return out
+
+
+def _with_hint(problem: str, hint: str | None) -> str:
+    return f"{problem}. To fix: {hint}" if hint else problem
+
+
+def ros_checks(rid: str, status: dict) -> list[dict]:
+    """The ROS bridge as it sees the graph (the agent's ros.status): whether the robot's nodes
+    are there, whether drive commands reach a subscriber (or why they are held), and the other
+    bridged topics that reach nobody or that nobody publishes; each with what to do about it."""
+    if status.get("error"):
+        return [{"id": f"{rid}.ros", "name": f"{rid} ROS graph", "value": None, "status": "unknown",
+                 "message": f"the bridge did not say: {status['error']}"}]
+    problem = status.get("problem")
+    nodes = status.get("robot_nodes") or []
+    out = [{"id": f"{rid}.ros", "name": f"{rid} ROS graph", "value": len(nodes),
+            "status": "fail" if problem else "ok",
+            "message": problem or f"robot nodes (profile {status.get('profile')}): {', '.join(nodes)}"}]
+    topics = [t for t in status.get("topics") or [] if isinstance(t, dict)]
+    drive = next((t for t in topics if t.get("role") == "drive"), None)
+    if drive is not None:
+        held = drive.get("problem")
+        out.append({"id": f"{rid}.drive", "name": f"{rid} drive commands", "value": "held" if held else "reach",
+                    "status": "fail" if held else "ok",
+                    "message": (_with_hint(held, drive.get("hint")) if held
+                                else f"reach {drive.get('topic')} ({drive.get('type')})")})
+    if problem:  # without the robot's nodes every topic reaches nobody: the graph check says why
+        return out
+    others = [t for t in topics if t.get("role") != "drive" and t.get("problem")]
+    out.append({"id": f"{rid}.ros.topics", "name": f"{rid} ROS topics", "value": len(others),
+                "status": "warn" if others else "ok",
+                "message": "; ".join(f"{t.get('role')}: {_with_hint(t['problem'], t.get('hint'))}" for t in others)
+                or "every bridged topic has its publisher or subscriber"})
     return out

@@ -38,6 +38,8 @@ class RobotHealth(BaseModel):
     latency_ms: float | None
     host: dict[str, Any] | None
     battery: dict[str, Any] | None
+    sensors: dict[str, Any] | None = None  # tof, imu: {status, age_s, message}
+    ros: dict[str, Any] | None = None  # the ROS bridge's ros.status (ROS robots only)
     error: str | None = None
 
 

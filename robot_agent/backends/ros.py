@@ -211,6 +211,15 @@ class RosBackend(Backend):
 
     def _why_unreached(self, role: str) -> str | None:
         """None if the role's publisher has a matched subscriber of its type, else why not."""
+        return self._unreached_reason(role)
+
+    def _unreached(self, role: str) -> tuple[str, str] | None:
+        """None if the role's publisher has a matched subscriber of its type, else (why not,
+        what a person can do about it)."""
+        reason = self._unreached_reason(role)
+        return None if reason is None else (reason, _hint(role, reason))
+
+    def _unreached_reason(self, role: str) -> str | None:
         from rclpy.qos import QoSCompatibility, qos_check_compatible
 
         if self.node is None:
@@ -352,14 +361,19 @@ class RosBackend(Backend):
             if role in self._pubs:
                 entry["direction"] = "out"
                 entry["subscribers"] = self.node.count_subscribers(full)
-                entry["problem"] = self._why_unreached(role)
+                unreached = self._unreached(role)
+                entry["problem"], entry["hint"] = unreached if unreached else (None, None)
             else:
                 entry["direction"] = "in"
                 entry["publishers"] = [i.topic_type for i in self.node.get_publishers_info_by_topic(full)]
+                entry["hint"] = None
                 if not entry["publishers"]:
                     entry["problem"] = f"nobody publishes {full}"
+                    entry["hint"] = (f"start the robot's node that publishes it, or bridge another topic "
+                                     f"(--ros-topic {role}=TOPIC, or {role}=off)")
                 elif topic.type not in entry["publishers"]:
                     entry["problem"] = f"{full} is published as {', '.join(sorted(set(entry['publishers'])))}, not {topic.type}"
+                    entry["hint"] = f"bridge a topic of type {topic.type} (--ros-topic {role}=TOPIC, or {role}=off)"
                 else:
                     entry["problem"] = None
             topics.append(entry)
@@ -413,6 +427,24 @@ class RosBackend(Backend):
                 "bandwidth_bps": sum(sizes) / span if span else 0.0,
                 "latency_ms": statistics.median(latencies) if latencies else None,
                 "samples": maps}
+
+
+def _hint(role: str, reason: str) -> str:
+    """What a person can do about an output that reaches nobody (``reason`` from _unreached)."""
+    option = "--ros-cmd-type or --ros-topic drive=TOPIC" if role == "drive" else f"--ros-topic {role}=TOPIC"
+    if reason == NO_ROBOT_NODES:
+        return "start the robot's ROS 2 stack (same ROS_DOMAIN_ID, discovery reaching it), or ros1_bridge on a ROS 1 robot"
+    if reason.startswith("nobody subscribes"):
+        return f"start the robot's node that listens there, or point the bridge at the topic it listens on ({option})"
+    if " is subscribed as " in reason:
+        return f"give the bridge the subscriber's type or another topic ({option})"
+    if "another definition" in reason:
+        return "build both sides from the same duckietown_msgs definitions (python -m robot_agent.ros_types.build)"
+    if "QoS" in reason:
+        return "make the subscriber accept reliable, volatile messages (as a Duckiebot's nodes do)"
+    if "not connected yet" in reason or "starting" in reason:
+        return "wait a moment: discovery is still matching them"
+    return ""
 
 
 def _ensure_duckietown_types() -> None:

@@ -33,7 +33,14 @@ def test_live_plots_illumination_verdict_and_alert_banner(stack, new_page):
     later_points, later_last, series = plot_state(page, "latency")
     assert later_last > last and later_points > points  # the plot keeps moving
     assert "browser.rtt_ms" in series
-    assert "p50" in page.locator("#latency-stats").inner_text()
+    # labels as a person knows them: this browser, the robot and camera by name, no socket address
+    labels = page.locator("#plot-latency").get_attribute("data-labels").split(",")
+    assert "this browser ↔ dashboard" in labels and f"dashboard ↔ {ROBOT}" in labels
+    assert f"{CAMERA} frame age" in labels
+    legend = page.locator("#plot-latency .u-legend .u-series:not(:first-child) .u-label").all_inner_texts()
+    assert sorted(legend) == sorted(labels)
+    assert not [t for t in legend if re.search(r"\d+\.\d+\.\d+\.\d+|:\d{2,5}\b|unix:|tcp:|\.rtt_ms|\.latency_ms", t)], legend
+    assert "this browser ↔ dashboard: p50" in page.locator("#latency-stats").inner_text()
     page.wait_for_selector("canvas", state="attached")  # uPlot drew
     # the legends show the newest values without hovering, and list only series with data
     values = page.locator("#plot-latency .u-legend .u-series:not(:first-child) .u-value").all_inner_texts()

@@ -34,6 +34,23 @@
     cpu: { el: document.getElementById("plot-cpu"), match: (k) => /\.cpu$/.test(k), unit: "%", range: [0, 100] },
   };
   const COLORS = ["#1976d2", "#d32f2f", "#388e3c", "#f57c00", "#7b1fa2", "#0097a7", "#5d4037"];
+  // A series is keyed by what it measures; its label says it as a person knows it: this browser,
+  // a robot by its name, a camera as robot/camera (never a socket address).
+  const LABELS = [
+    [/^browser\.rtt_ms$/, () => "this browser ↔ dashboard"],
+    [/^(.+)\.latency_ms$/, (m) => `dashboard ↔ ${m[1]}`],
+    [/^(.+)\.frame_age_ms$/, (m) => `${m[1]} frame age`],
+    [/^(.+)\.luminance$/, (m) => `${m[1]} luminance`],
+    [/^dashboard\.cpu$/, () => "dashboard process"],
+    [/^(.+)\.cpu$/, (m) => `${m[1]} host`],
+  ];
+  function label(key) {
+    for (const [pattern, name] of LABELS) {
+      const m = key.match(pattern);
+      if (m) return name(m);
+    }
+    return key;
+  }
 
   function draw() {
     const now = Date.now() / 1000;
@@ -48,10 +65,11 @@
         g.keys = keys;
         g.plot = new window.uPlot({
           width, height: 200, scales: { x: { time: true }, y: g.range ? { range: g.range } : {} },
-          series: [{}, ...keys.map((k, i) => ({ label: k, stroke: COLORS[i % COLORS.length], width: 1.5, spanGaps: true }))],
+          series: [{}, ...keys.map((k, i) => ({ label: label(k), stroke: COLORS[i % COLORS.length], width: 1.5, spanGaps: true }))],
           axes: [{}, { label: g.unit, labelSize: 20, size: 50 }],
         }, data, g.el);
         g.el.dataset.series = keys.join(",");
+        g.el.dataset.labels = keys.map(label).join(",");
       } else {
         g.plot.setData(data);
       }
@@ -61,7 +79,7 @@
       if (name === "latency") {
         document.getElementById("latency-stats").textContent = keys.map((k) => {
           const vs = visible.map((p) => p.values[k]);
-          return `${k}: p50 ${fmt(quantile(vs, 0.5))} · p95 ${fmt(quantile(vs, 0.95))} ms`;
+          return `${label(k)}: p50 ${fmt(quantile(vs, 0.5))} · p95 ${fmt(quantile(vs, 0.95))} ms`;
         }).join("  |  ");
       }
     }
@@ -157,6 +175,9 @@
     if (!robotSelect.value) return;
     try {
       const g = await api("GET", `${root.dataset.graphUrl}?robot=${encodeURIComponent(robotSelect.value)}`);
+      const warning = document.getElementById("graph-warning");
+      warning.textContent = g.warning || ""; // e.g. no robot nodes found: only the bridge is in the graph
+      warning.hidden = !g.warning;
       document.querySelector("#graph tbody").replaceChildren(...g.topics.map((t) => {
         const button = el("button", { type: "button", className: "button", textContent: "Inspect" });
         button.disabled = g.source !== "ros";
