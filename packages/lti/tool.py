@@ -10,7 +10,7 @@ from pathlib import Path
 
 from dashboard.api import Conflict, Invalid, NotFound, admin, external_account
 
-from . import ags, checks, exercises, launch
+from . import ags, checks, exercises, grants, launch
 from .keys import ToolKey
 from .store import Store
 
@@ -125,12 +125,14 @@ class Tool:
         claims = launch.validate(id_token, platform, login["nonce"], self.jwks)
         return platform, claims, login
 
-    def learner(self, platform: dict, claims: dict) -> dict:
-        """The learner's account: one per (platform, sub), with the platform's learner role."""
-        digest = hashlib.sha256(f"{platform['issuer']}\n{platform['client_id']}\n{claims['sub']}".encode()).hexdigest()
-        name = f"lti-{digest[:20]}"
+    def learner(self, platform: dict, claims: dict, exercise: exercises.Exercise) -> tuple[dict, grants.Grant]:
+        """The learner's account for this exercise (one per platform, user and exercise:
+        ``lti-<person>-<exercise>``) with the exercise's role (grants.py), and that grant."""
+        person = hashlib.sha256(f"{platform['issuer']}\n{platform['client_id']}\n{claims['sub']}".encode()).hexdigest()
+        name = f"lti-{person[:16]}-{hashlib.sha256(exercise.id.encode()).hexdigest()[:8]}"
+        grant = grants.ensure(platform, exercise)
         display = str(claims.get("name") or claims.get("given_name") or claims.get("email") or "")[:128]
-        return external_account(name, platform["learner_role"], display or f"course learner {digest[:6]}")
+        return external_account(name, grant.role, display or f"course learner {person[:6]}"), grant
 
     # -- exercises ------------------------------------------------------------------------------
     def exercises(self) -> tuple[dict[str, exercises.Exercise], list[str]]:

@@ -21,6 +21,7 @@ from dashboard.api import (ApiBlueprint, ApiModel, Forbidden, allow_framing_from
                            external_credential, external_url, public)
 
 from .launch import AGS_CLAIM, CLAIM, DEEP_LINKING, DL_CLAIM, LaunchRefused, deep_linking_response
+from . import grants
 from .binding import COOKIE, STORAGE, cookie_name, storage_key, storage_target
 from .tool import CREDENTIAL_TTL_S, DEEP_LINK_TTL_S, LOGIN_TTL_S, WINDOW_CODE_TTL_S, Tool, origin_of
 
@@ -78,10 +79,12 @@ def _exercise_page(tool: Tool, package, launch_id: str, user: str, frame_origins
     found = tool.store.launch(launch_id)
     exercise = tool.exercise(found["exercise"])
     credential = external_credential(user, CREDENTIAL_TTL_S, f"lti {exercise.id}")
+    grant = grants.ensure(tool.platform(found["platform_id"]), exercise)
     window_code = None if window else tool.store.new_code("window", {"launch": launch_id}, WINDOW_CODE_TTL_S)
     allow_framing_from(frame_origins)
     return render_template(
         "lti/exercise.html", package=package, page=None, grant=credential, exercise=exercise, launch=found,
+        allowed=sorted(grant.permissions), withheld=sorted(grant.withheld),
         check_url=url_for("lti.run_check", launch_id=launch_id) if exercise.check else None,
         window_url=url_for("lti_mount.open_window", code=window_code) if window_code else None,
         in_window=window)
@@ -151,7 +154,7 @@ def create_mount(tool: Tool, package) -> Blueprint:
                                    code=code, pick_url=url_for("lti_mount.deep_link_pick"))
         if exercise_id not in tool.exercises()[0]:
             return refused(f"the course links to exercise {exercise_id!r}, which this dashboard does not have", 404)
-        learner = tool.learner(platform, claims)
+        learner, _grant = tool.learner(platform, claims, tool.exercise(exercise_id))
         launch_id = tool.store.add_launch(platform["id"], learner["name"], str(claims["sub"]), exercise_id,
                                           claims.get(AGS_CLAIM) or {})
         return _exercise_page(tool, package, launch_id, learner["name"], tool.frame_origins(platform), window=False)

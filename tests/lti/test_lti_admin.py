@@ -126,3 +126,23 @@ def test_external_credentials_are_only_for_external_accounts(lti_app):
         secret = external_credential("lti-abc", 60)
     resp = app.test_client().get("/api/core/me", headers=_bearer(secret))
     assert resp.status_code == 200 and resp.get_json()["name"] == "lti-abc"
+
+
+def test_an_exercise_grant_is_what_it_declares_within_the_learner_role_and_stays_so(lti_app):
+    from dashboard.api import admin
+    from lti.exercises import Exercise
+    from lti.grants import ensure, role_name
+
+    app, _ = lti_app
+    with app.app_context():
+        platform = {"id": 7, "issuer": "https://lms.example.org", "learner_role": "developer"}
+        exercise = Exercise(id="code-only", title="Code only", pages=["code"])
+        grant = ensure(platform, exercise)
+        assert grant.role == role_name(7, "code-only") and len(grant.role) <= 32
+        assert grant.permissions == {"ide.view", "ide.code", "lti.learn"} and grant.withheld == frozenset()
+        admin.accounts.set_role_permissions(None, grant.role, ["ide.view", "ide.code", "lti.learn", "core.view"])
+        assert ensure(platform, exercise).permissions == {"ide.view", "ide.code", "lti.learn"}
+        assert set(admin.accounts.get_role(grant.role)["permissions"]) == {"ide.view", "ide.code", "lti.learn"}
+        driving = ensure({**platform, "learner_role": "viewer"}, Exercise(id="drive", title="D", pages=["drive"]))
+        assert driving.permissions == {"camera.view", "teleop.view", "lti.learn"}
+        assert driving.withheld == {"teleop.drive"}

@@ -33,12 +33,31 @@ def test_a_launch_creates_the_learner_and_shows_the_exercise(lti):
     assert "rdt_" not in resp.headers.get("Set-Cookie", "")
     assert len(lti.accounts()) == 1
     grant, _ = _grant_and_check_url(resp.text)
-    me = requests.get(f"{lti.server.url}/api/core/me", headers={"Authorization": f"Bearer {grant}"}, timeout=10)
-    assert me.status_code == 200, me.text
-    assert me.json()["role"] == "viewer" and me.json()["name"] == lti.accounts()[0]
+    works = requests.get(f"{lti.server.url}/api/lti/exercises", headers={"Authorization": f"Bearer {grant}"},
+                         timeout=10)
+    assert works.status_code == 200, works.text
     # a second launch of the same person is the same account
     lti.launch(lti.authenticate(lti.start_login(user="alice", exercise="graded-score")))
     assert len(lti.accounts()) == 1
+
+
+def test_the_tab_credential_holds_what_the_exercise_declares_within_the_platforms_role(lti):
+    """graded-score names the drive and code pages; the platform's learners are viewers: they get
+    the camera view, the drive page and the check, and not driving or the IDE (the page says so),
+    nor anything a viewer may do that the exercise does not name (diagnostics, the Autolab)."""
+    resp = lti.launch(lti.authenticate(lti.start_login(user="hana", exercise="graded-score")))
+    grant, _ = _grant_and_check_url(resp.text)
+    bearer = {"Authorization": f"Bearer {grant}"}
+    assert re.search(r'data-permissions="([^"]*)"', resp.text).group(1) == "camera.view lti.learn teleop.view"
+    assert "does not include ide.code, ide.view, teleop.drive" in resp.text
+    for path in ("/api/lti/exercises", "/api/camera/cameras"):
+        assert requests.get(lti.server.url + path, headers=bearer, timeout=10).status_code == 200, path
+    for path in ("/api/diagnostics/checks", "/api/autolab/lab", "/api/core/me", "/api/ide/services"):
+        assert requests.get(lti.server.url + path, headers=bearer, timeout=10).status_code == 403, path
+    # another exercise of the same person is another account, with that exercise's grant
+    other = lti.launch(lti.authenticate(lti.start_login(user="hana", exercise="drive-a-square")))
+    assert other.status_code == 200 and len(lti.accounts()) == 2
+    assert len({a.rsplit("-", 1)[0] for a in lti.accounts()}) == 1  # one person
 
 
 def test_the_learner_account_cannot_log_in_with_a_password(lti):
