@@ -109,6 +109,7 @@ class _Shutdown:
     def _end_sessions(self) -> None:
         try:
             self.st.socketio.server.eio.disconnect()  # every client of this process
+            print("Socket.IO clients disconnected", file=sys.stderr, flush=True)
         except Exception:
             log.exception("disconnecting the Socket.IO clients failed")
         self.st.registry.shutdown()
