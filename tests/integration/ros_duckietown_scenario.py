@@ -145,7 +145,9 @@ try:
     out["measured_after_release"] = link.latest["telemetry"].payload.get("velocity")
     out["tof"] = link.latest["telemetry"].payload.get("tof")
     out["imu"] = link.latest["telemetry"].payload.get("imu")
-    out["battery_health"] = link.call("health").get("battery")
+    health = link.call("health")
+    out["battery_health"] = health.get("battery")
+    out["sensor_health"] = health.get("sensors")
 
     # deadman: the driver stops sending; zeros within 0.6 s, then silence
     for _ in range(10):
@@ -169,13 +171,20 @@ try:
     # LEDs through the robot.set_leds call
     link.call("robot.set_leds", {"leds": {"front_left": {"r": 1.0, "g": 0.0, "b": 0.0},
                                           "center": {"r": 0.0, "g": 0.0, "b": 1.0}}})
+    out["leds_result"] = link.call("robot.set_leds", {"leds": {"center": {"r": 0.0, "g": 0.0, "b": 1.0}}})
     wait_for(lambda: duckie.led_patterns, 3)
     out["led_pattern"] = duckie.led_patterns[-1] if duckie.led_patterns else None
-    try:
-        link.call("robot.set_leds", {"leds": {"nose": {"r": 1}}})
-        out["bad_leds_error"] = None
-    except Exception as exc:  # the call's error comes back as an exception
-        out["bad_leds_error"] = str(exc)
+    patterns_before_bad = len(duckie.led_patterns)
+    for key, leds in (("bad_leds_error", {"nose": {"r": 1}}),
+                      ("bad_led_value_error", {"front_left": {"r": 2, "g": 0, "b": 0}, "center": {"r": 1, "g": 1, "b": 1}})):
+        try:
+            link.call("robot.set_leds", {"leds": leds})
+            out[key] = None
+        except Exception as exc:  # the call's error comes back as an exception
+            out[key] = str(exc)
+    time.sleep(0.5)
+    out["patterns_after_bad"] = len(duckie.led_patterns) - patterns_before_bad
+    out["leds_in_telemetry"] = link.latest["telemetry"].payload.get("leds")
     out["status"] = link.call("ros.status")
     link.stop()
 
@@ -195,6 +204,7 @@ try:
     time.sleep(0.5)
     ack = link_c.wait_ack(link_c.drive(0.3, 0.0), 2)
     out["wrong_type_ack"] = {"held": ack.held, "v": ack.v} if ack else None
+    out["wrong_type_status_drive"] = next(t for t in link_c.call("ros.status")["topics"] if t["role"] == "drive")
     link_c.stop()
 
     # lonely: only the bridge in its ROS domain
@@ -203,6 +213,23 @@ try:
     out["lonely_ack_held"] = ack.held if ack else None
     out["lonely_graph_warning"] = link_d.call("ros.graph").get("warning")
     out["lonely_status_problem"] = link_d.call("ros.status").get("problem")
+    out["lonely_sensor_health"] = link_d.call("health").get("sensors")
+    # the diagnostics package's checks of this robot, from its real link
+    import importlib.util
+    from types import SimpleNamespace
+
+    def diagnostics_module(name):
+        spec = importlib.util.spec_from_file_location(f"diagnostics_{name}", ROOT / "packages" / "diagnostics" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    settings = SimpleNamespace(latency_warn_ms=50, latency_fail_ms=200, battery_warn_pct=20, battery_fail_pct=10,
+                               temperature_warn_c=70, temperature_fail_c=80)
+    robots_health = diagnostics_module("health").robot_health(SimpleNamespace(links=[link_d]))
+    lonely_checks = diagnostics_module("checks").evaluate(settings, {"host": {"disk": {"percent": 1.0}}},
+                                                          robots_health, [], [])
+    out["lonely_checks"] = {c["id"]: {"status": c["status"], "message": c["message"]} for c in lonely_checks}
     link_d.stop()
 
     # the Drive page of the dashboard, in real Chromium, for wrongbot
@@ -233,6 +260,14 @@ try:
                 shown = page.locator("#hold-reason").inner_text()
             page.keyboard.up("KeyW")
             out["drive_page_hold_reason"] = shown
+            # the diagnostics page shows the same reason as a check, with what to do
+            page.goto(f"{server.url}/diagnostics/overview")
+            row = page.locator('#checks tr[data-check="wrongbot.drive"]')
+            row.wait_for(timeout=15_000)
+            out["diagnostics_drive_check"] = {"status": row.get_attribute("data-status"),
+                                              "text": row.inner_text()}
+            out["diagnostics_checks_api"] = {c["id"]: c for c in page.request.get(
+                f"{server.url}/api/diagnostics/checks").json() if c["id"].startswith("wrongbot.")}
             browser.close()
     finally:
         server.stop()

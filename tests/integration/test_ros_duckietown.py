@@ -72,12 +72,31 @@ def test_tof_imu_and_battery_reach_telemetry_and_health(seen):
     assert seen["tof"]["range"] == pytest.approx(0.42, abs=1e-4)
     assert seen["imu"]["angular_velocity"][2] == pytest.approx(0.25)
     assert seen["battery_health"] == {"percentage": 87.0}
+    sensors = seen["sensor_health"]
+    assert sensors["tof"]["status"] == "ok" and sensors["tof"]["topic"] == "/duckie/front_center_tof_driver_node/range"
+    assert sensors["imu"]["status"] == "ok" and 0 <= sensors["imu"]["age_s"] < 2
+
+
+def test_sensors_nobody_publishes_are_a_warning_in_health_and_diagnostics(seen):
+    sensors = seen["lonely_sensor_health"]
+    assert sensors["tof"] == {"status": "warn", "age_s": None, "topic": "/lonely/front_center_tof_driver_node/range",
+                              "message": "no ToF data yet (/lonely/front_center_tof_driver_node/range)"}
+    assert sensors["imu"]["status"] == "warn"
+    assert seen["lonely_checks"]["lonely.tof"]["status"] == "warn"
+    assert seen["lonely_checks"]["lonely.imu"]["message"].startswith("no IMU data yet")
 
 
 def test_leds_become_an_led_pattern_and_bad_names_are_refused(seen):
     front_left, back_left, center, back_right, front_right = seen["led_pattern"]
     assert front_left == [1.0, 0.0, 0.0] and center == [0.0, 0.0, 1.0] and back_right == [0.0, 0.0, 0.0]
-    assert "front_left" in seen["bad_leds_error"]
+    assert "front_left" in seen["bad_leds_error"] and "no LED 'nose'" in seen["bad_leds_error"]
+    assert "leds.front_left.r: 2 is not a number from 0 to 1" in seen["bad_led_value_error"]
+    assert seen["patterns_after_bad"] == 0  # nothing applied, not even the valid centre of the same call
+    off = {"r": 0.0, "g": 0.0, "b": 0.0}
+    assert seen["leds_result"] == {"topic": "/duckie/led_driver_node/led_pattern", "leds": {
+        "front_left": {"r": 1.0, "g": 0.0, "b": 0.0}, "back_left": off, "center": {"r": 0.0, "g": 0.0, "b": 1.0},
+        "back_right": off, "front_right": off}}
+    assert seen["leds_in_telemetry"] == seen["leds_result"]["leds"]
 
 
 def test_a_wrong_type_subscriber_holds_the_drive_and_the_drive_page_says_why(seen):
@@ -86,9 +105,24 @@ def test_a_wrong_type_subscriber_holds_the_drive_and_the_drive_page_says_why(see
     assert "not duckietown_msgs/msg/Twist2DStamped" in seen["drive_page_hold_reason"]
 
 
+def test_the_hold_reason_is_a_diagnostics_check_with_what_to_do(seen):
+    status = seen["wrong_type_status_drive"]
+    assert "--ros-cmd-type" in status["hint"]
+    check = seen["diagnostics_checks_api"]["wrongbot.drive"]
+    assert check["status"] == "fail" and check["value"] == "held"
+    assert "subscribed as geometry_msgs/msg/TwistStamped, not duckietown_msgs/msg/Twist2DStamped" in check["message"]
+    assert "To fix: give the bridge the subscriber's type or another topic (--ros-cmd-type" in check["message"]
+    assert seen["diagnostics_checks_api"]["wrongbot.ros"]["status"] == "ok"  # its robot's nodes are there
+    row = seen["diagnostics_drive_check"]
+    assert row["status"] == "fail" and "not duckietown_msgs/msg/Twist2DStamped" in row["text"] and "To fix" in row["text"]
+
+
 def test_a_graph_with_only_the_bridge_says_no_robot_nodes_found(seen):
     for key in ("lonely_ack_held", "lonely_graph_warning", "lonely_status_problem"):
         assert seen[key].startswith("no robot nodes found"), key
+    checks = seen["lonely_checks"]
+    assert checks["lonely.ros"]["status"] == "fail" and checks["lonely.ros"]["message"].startswith("no robot nodes found")
+    assert checks["lonely.drive"]["status"] == "fail" and "To fix: start the robot's ROS 2 stack" in checks["lonely.drive"]["message"]
 
 
 def test_an_unmodified_aido_agent_drives_the_ros_robot_with_nonzero_odometry(seen):
