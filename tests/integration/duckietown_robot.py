@@ -93,6 +93,7 @@ class DuckiebotDrivers:
         self._classes = (CompressedImage, Range, Imu, BatteryState)
         self.jpeg = cv2.imencode(".jpg", np.tile(np.arange(160, dtype=np.uint8), (120, 1)))[1].tobytes()
         self._last_step = time.monotonic()
+        self.tof_paused = False  # a ToF driver that stopped (the bridge's health must say so)
         node.create_timer(1 / 30, self._step)
         node.create_timer(1 / 15, self._camera)
         node.create_timer(1 / 10, self._sensors)
@@ -149,7 +150,8 @@ class DuckiebotDrivers:
         stamp = self.node.get_clock().now().to_msg()
         tof = Range()
         tof.header.stamp, tof.range, tof.min_range, tof.max_range = stamp, 0.42, 0.05, 1.2
-        self.tof_pub.publish(tof)
+        if not self.tof_paused:
+            self.tof_pub.publish(tof)
         imu = Imu()
         imu.header.stamp = stamp
         imu.angular_velocity.z, imu.linear_acceleration.z = 0.25, 9.81

@@ -186,6 +186,11 @@ try:
     out["patterns_after_bad"] = len(duckie.led_patterns) - patterns_before_bad
     out["leds_in_telemetry"] = link.latest["telemetry"].payload.get("leds")
     out["status"] = link.call("ros.status")
+    # the ToF driver stops: after 2 s without data the health says so, the IMU is still fine
+    duckie.tof_paused = True
+    time.sleep(3.0)
+    out["sensor_health_tof_stopped"] = link.call("health").get("sensors")
+    duckie.tof_paused = False
     link.stop()
 
     # wheelie: WheelsCmdStamped on wheels_driver_node/wheels_cmd

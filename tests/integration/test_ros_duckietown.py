@@ -77,6 +77,14 @@ def test_tof_imu_and_battery_reach_telemetry_and_health(seen):
     assert sensors["imu"]["status"] == "ok" and 0 <= sensors["imu"]["age_s"] < 2
 
 
+def test_a_sensor_that_stops_is_stale_in_health(seen):
+    sensors = seen["sensor_health_tof_stopped"]
+    assert sensors["tof"]["status"] == "warn" and sensors["tof"]["age_s"] > 2
+    assert sensors["tof"]["message"].startswith("no ToF data for ")
+    assert "(/duckie/front_center_tof_driver_node/range) (stale after 2 s)" in sensors["tof"]["message"]
+    assert sensors["imu"]["status"] == "ok"
+
+
 def test_sensors_nobody_publishes_are_a_warning_in_health_and_diagnostics(seen):
     sensors = seen["lonely_sensor_health"]
     assert sensors["tof"] == {"status": "warn", "age_s": None, "topic": "/lonely/front_center_tof_driver_node/range",
