@@ -1,6 +1,8 @@
 # The robot image: robot-dashboard and robot_agent on ROS 2 Jazzy.
 #   make vendor && docker build -t robot-dashboard .
 #   docker run --network host -v rd-data:/data -e ROBOT=$(hostname) robot-dashboard
+# The dashboard runs on gunicorn (docs/deploy.md); its settings can be given as DASHBOARD_SERVER_*
+# variables (-e DASHBOARD_SERVER_THREADS=1024). `docker stop` (SIGTERM) stops the robot first.
 # BASE defaults to the official Jazzy image (rclpy from apt). For a base without ROS (tests,
 # a laptop), pass --build-arg ROS_FROM=pip to take rclpy from PyPI's Jazzy wheels instead.
 ARG BASE=ros:jazzy

@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # `make run` (and the Docker image): a robot agent and a dashboard connected to it over a Unix
 # socket. BACKEND=sim (default) or ros. ROBOTS=N (sim) starts a lab of N robots in one world,
-# named ROBOT, ROBOT2, ..., ROBOTN, one socket each, all linked to the dashboard. The agent runs
-# in its own process group and is ended with the dashboard.
+# named ROBOT, ROBOT2, ..., ROBOTN, one socket each, all linked to the dashboard. The dashboard
+# runs on its production server (gunicorn); DEV=1 runs Werkzeug's development server instead.
+# The agent runs in its own process group. SIGTERM or Ctrl-C (docker stop) goes to the dashboard
+# first, which stops the robots and exits, then the agent is ended.
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
 DATA_DIR=${DATA_DIR:-.data}
@@ -40,4 +42,8 @@ done
 ADDRESSES=$(printf 'unix:%s,' "${SOCKS[@]}")
 
 "$BIN/dashboard" serve --data-dir "$DATA_DIR" --host "$HOST" --port "$PORT" \
-  --robot "${ADDRESSES%,}" --robot-token-file "$TOKEN"
+  --robot "${ADDRESSES%,}" --robot-token-file "$TOKEN" ${DEV:+--dev} &
+DASHBOARD=$!
+stop_all() { kill -TERM "$DASHBOARD" 2>/dev/null || true; wait "$DASHBOARD" 2>/dev/null || true; stop_agent; }
+trap stop_all INT TERM
+wait "$DASHBOARD"
