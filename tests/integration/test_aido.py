@@ -4,6 +4,7 @@ environment, .venv-aido, made by `make test`) drive the simulated robot through 
 import os
 import subprocess
 import sys
+import time
 from collections import Counter
 
 import pytest
@@ -162,3 +163,25 @@ def test_an_agent_started_while_the_last_one_still_holds_its_pipes_gets_a_sessio
         stuck.kill()
         stuck.wait()
     assert "the agent did not answer in time" in "\n".join(proc.lines)
+
+
+@pytest.mark.parametrize("signal_name", ["SIGTERM", "SIGKILL"])
+def test_an_agent_stopped_mid_episode_and_the_next_started_at_once(aido_python, aido_robot, signal_name):
+    """As the Autolab console does between episodes: the unmodified agent is stopped during its
+    episode, the next one starts right away (no settle time) and runs its whole episode."""
+    import signal
+
+    proc, link, fifos = aido_robot
+    first = subprocess.Popen([aido_python, str(AGENTS / "agent.py")], cwd=fifos, env=fifo_env(fifos),
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        assert wait_for(lambda: (fifos / "logs" / "db-s1-e1.cbor").exists(), timeout=30), proc.lines[-5:]
+        time.sleep(1.0)  # well into the episode
+    finally:
+        first.send_signal(getattr(signal, signal_name))
+        first.wait(timeout=10)
+    good = run_agent(aido_python, "agent.py", fifos)
+    assert good.returncode == 0, good.stderr[-3000:]
+    assert wait_for(lambda: any("db-s2-e1: 100 steps, completed" in l for l in episodes(proc)), timeout=10), \
+        proc.lines[-10:]
+    assert "db-s1-e1: 100 steps" not in "\n".join(episodes(proc))  # the first one was cut short
