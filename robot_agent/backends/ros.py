@@ -327,8 +327,10 @@ class RosBackend(Backend):
 
     # -- introspection ------------------------------------------------------------------------
     def calls(self):
-        return {"ros.graph": self._graph, "ros.echo": self._echo, "ros.status": self._status,
-                "robot.set_leds": self._set_leds_call}
+        # ros.status asks the graph about every bridged topic (the diagnostics call it every few
+        # seconds): off the loop that carries drive commands
+        return {"ros.graph": self._graph, "ros.echo": self._echo,
+                "ros.status": lambda p: asyncio.to_thread(self._status, p), "robot.set_leds": self._set_leds_call}
 
     def _set_leds_call(self, params: dict) -> dict:
         leds = led_rules.parse_call(params)  # raises before anything changes
