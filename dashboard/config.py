@@ -73,14 +73,17 @@ class Config(BaseSettings):
     public_url: str | None = Field(
         None, description="Base URL people use to reach the dashboard, for printed links"
     )
-    database_url: str | None = Field(None, description="SQLAlchemy URL; default SQLite in data_dir")
+    database_url: str | None = Field(
+        None, description="SQLAlchemy URL: sqlite:///FILE or postgresql+psycopg://...; default SQLite in data_dir")
     secret_key: str | None = Field(None, description="Session signing key; default: generated file")
     safe_mode: bool = Field(False, description="Load bundled packages only")
     async_mode: Literal["threading", "gevent", "eventlet"] = "threading"
     proxy_fix: ProxyFixConfig = Field(default_factory=ProxyFixConfig)
     max_request_bytes: int = Field(1_048_576, ge=1024)
     rate_limit_storage: str = "memory://"
-    message_queue: str | None = Field(None, description="Redis URL for several dashboard processes")
+    message_queue: str | None = Field(
+        None, description="Redis URL (redis://host:port/db) shared by several dashboard processes: "
+                          "Socket.IO events emitted in one process reach the clients of every process")
     packages_dir: Path | None = Field(None, description="Extra folder packages; default data_dir/packages")
     disabled_packages: list[str] = Field(default_factory=list)
     packages: dict[str, dict[str, Any]] = Field(default_factory=dict)
@@ -90,6 +93,29 @@ class Config(BaseSettings):
     robot_links: dict[str, RobotLinkSettings] = Field(
         default_factory=dict, description="Per-robot link settings, keyed by the robot's address")
     log_level: Literal["debug", "info", "warning", "error"] = "info"
+
+    @field_validator("database_url")
+    @classmethod
+    def _known_database(cls, value: str | None) -> str | None:
+        if value is None:
+            return None
+        from sqlalchemy.engine import make_url
+        from sqlalchemy.exc import ArgumentError
+
+        try:
+            backend = make_url(value).get_backend_name()
+        except ArgumentError:
+            raise ValueError("not a database URL (sqlite:///FILE or postgresql+psycopg://USER@HOST/DB)") from None
+        if backend not in ("sqlite", "postgresql"):
+            raise ValueError(f"{backend!r} is not supported: use sqlite:///FILE or postgresql+psycopg://...")
+        return value
+
+    @field_validator("message_queue")
+    @classmethod
+    def _redis_url(cls, value: str | None) -> str | None:
+        if value is not None and not value.startswith(("redis://", "rediss://")):
+            raise ValueError("give a Redis URL: redis://HOST:PORT/DB (rediss:// with TLS)")
+        return value
 
     @model_validator(mode="after")
     def _robots_are_reachable(self) -> "Config":

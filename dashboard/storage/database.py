@@ -1,4 +1,12 @@
-"""The database handle. SQLite runs in WAL mode so a crash mid-write never corrupts the file."""
+"""The database handle: SQLite in the data dir (WAL mode, so a crash mid-write never corrupts
+the file), or PostgreSQL (``postgresql+psycopg://``) when several dashboard processes share
+their state (docs/deploy.md, "Scaled-out course setup").
+
+The code above this module was written for SQLite's rule that write transactions run one at a
+time (``BEGIN IMMEDIATE``): a read-then-write transaction (create a user unless the name is
+taken, seed the roles, apply a migration) can never interleave with another. On PostgreSQL a
+write transaction takes one transaction-scoped advisory lock first, the same rule, so those
+transactions stay atomic across processes (two dashboards starting at once migrate once)."""
 
 from __future__ import annotations
 
@@ -8,15 +16,29 @@ import time
 from contextlib import contextmanager
 from typing import Iterator
 
-from sqlalchemy import Connection, create_engine, event
+from sqlalchemy import Connection, create_engine, event, text
 from sqlalchemy.engine import make_url
+
+
+# One advisory lock key for "a write transaction of robot-dashboard" (an arbitrary 63-bit number).
+WRITE_LOCK_KEY = 0x7264_6173_6862  # "rdashb"
+LOCK_TIMEOUT = "5s"  # as SQLite's busy_timeout: a writer waits this long for another, then fails
+SUPPORTED_BACKENDS = ("sqlite", "postgresql")
 
 
 class Database:
     def __init__(self, url: str):
+        parsed = make_url(url)
+        if parsed.drivername == "postgresql":  # SQLAlchemy's default driver is psycopg2; we ship psycopg 3
+            url = parsed.set(drivername="postgresql+psycopg").render_as_string(hide_password=False)
         self.url = url
-        self.is_sqlite = make_url(url).get_backend_name() == "sqlite"
-        self.engine = create_engine(url, pool_pre_ping=not self.is_sqlite)
+        backend = make_url(url).get_backend_name()
+        if backend not in SUPPORTED_BACKENDS:
+            raise ValueError(f"database_url: {backend!r} is not supported; use sqlite:/// or postgresql+psycopg://")
+        self.is_sqlite = backend == "sqlite"
+        # threads serve requests and Socket.IO events: a server's pool needs more than the default 5
+        pool = {} if self.is_sqlite else {"pool_size": 10, "max_overflow": 20, "pool_timeout": 10}
+        self.engine = create_engine(url, pool_pre_ping=not self.is_sqlite, **pool)
         database = make_url(url).database if self.is_sqlite else None
         self._marker_file = database if database and database != ":memory:" else None  # for change_marker
         self._marker_conn: sqlite3.Connection | None = None
@@ -25,20 +47,31 @@ class Database:
             event.listen(self.engine, "connect", _sqlite_pragmas)
             event.listen(self.engine, "begin", _sqlite_begin)
 
+    @property
+    def shared(self) -> bool:
+        """True when other dashboard processes may use this database too (PostgreSQL): state
+        a process would otherwise keep in memory (teleop leases) belongs in it then."""
+        return not self.is_sqlite
+
     @contextmanager
     def transaction(self) -> Iterator[Connection]:
         """One atomic unit of work: committed on success, rolled back on any exception."""
         with self.engine.begin() as conn:
+            if not self.is_sqlite:
+                conn.execute(text(f"SET LOCAL lock_timeout = '{LOCK_TIMEOUT}'"))
+                conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": WRITE_LOCK_KEY})
             yield conn
 
     @contextmanager
     def read(self) -> Iterator[Connection]:
         """A read-only unit of work: a deferred transaction that takes no write lock (in WAL
-        mode readers run alongside the writer). For the hot paths: every event re-checks its
-        principal."""
+        mode readers run alongside the writer; on PostgreSQL a READ ONLY transaction). For the
+        hot paths: every event re-checks its principal."""
         with self.engine.connect() as conn:
             conn.execution_options(rd_read_only=True)
             with conn.begin():
+                if not self.is_sqlite:
+                    conn.execute(text("SET TRANSACTION READ ONLY"))
                 yield conn
 
     def change_marker(self) -> int | None:

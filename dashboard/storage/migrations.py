@@ -2,6 +2,8 @@
 
 Each component's applied version is kept in the ``schema_versions`` table; ``migrate`` applies
 the missing steps in one transaction each, so a failed step leaves the previous version intact.
+Each step re-reads the version inside its write transaction (SQLite's write lock, PostgreSQL's
+advisory lock: see database.py), so two processes starting at once apply every step once.
 """
 
 from __future__ import annotations
@@ -30,11 +32,15 @@ class Migration:
 
 
 def current_version(db: Database, component: str) -> int:
-    _meta.create_all(db.engine)
     with db.transaction() as conn:
-        row = conn.execute(
-            select(schema_versions.c.version).where(schema_versions.c.component == component)
-        ).first()
+        return _version(conn, component)
+
+
+def _version(conn: Connection, component: str) -> int:
+    _meta.create_all(conn)  # checks first: under the write lock, another process's table is seen
+    row = conn.execute(
+        select(schema_versions.c.version).where(schema_versions.c.component == component)
+    ).first()
     return row[0] if row else 0
 
 
@@ -48,6 +54,9 @@ def migrate(db: Database, component: str, steps: Sequence[Migration]) -> int:
         if step.version <= version:
             continue
         with db.transaction() as conn:
+            version = _version(conn, component)  # another process may have applied it meanwhile
+            if step.version <= version:
+                continue
             step.apply(conn)
             if version == 0:
                 conn.execute(schema_versions.insert().values(component=component, version=step.version))
