@@ -3,16 +3,27 @@ not a user name: another tab of the same user, or another person on the same emb
 for control like anyone else. Others see who drives and may ask; the holder, or someone with
 the override, grants control to a connection that asked; an override takes over; the lease
 lapses after a time without commands. A plain service: it takes its clocks, so its rules are
-tested with a fake one, and the Socket.IO handlers are a thin adapter over it."""
+tested with a fake one, and the Socket.IO handlers are a thin adapter over it.
+
+Where the leases live is the store's business: in this process's memory (one dashboard on
+SQLite), or in the shared database (PostgreSQL: several dashboard processes behind one proxy),
+where each change is one write transaction (the database's write lock makes a take atomic
+across processes) and the lease's clock is the wall clock every process shares. A lease held
+through a process that died lapses after the timeout like any other (its robot stopped at once:
+the agent zeroes the motors when that process's link closes)."""
 
 from __future__ import annotations
 
+import json
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Iterator
 
-from dashboard.api import Conflict, Forbidden, NotFound
+from sqlalchemy import Column, Float, MetaData, String, Table, Text, select
+
+from dashboard.api import Conflict, Forbidden, Migration, NotFound
 
 
 class NoSuchRobot(NotFound):
@@ -51,96 +62,238 @@ class Lease:
 
 class Leases:
     """The leases of the robots for which ``exists(robot)`` is true (no lease is ever made for
-    any other name). ``timeout_s()`` is read at each use, so a settings change applies at once."""
+    any other name). ``timeout_s()`` is read at each use, so a settings change applies at once.
+    ``store``: where they live (default: this process's memory; see ``store_for``)."""
 
     def __init__(self, exists: Callable[[str], bool], timeout_s: Callable[[], float],
-                 clock: Callable[[], float] = time.monotonic, wall_clock: Callable[[], float] = time.time):
+                 clock: Callable[[], float] = time.monotonic, wall_clock: Callable[[], float] = time.time,
+                 store: "MemoryStore | DatabaseStore | None" = None):
         self.exists, self.timeout_s, self.clock, self.wall_clock = exists, timeout_s, clock, wall_clock
-        self._leases: dict[str, Lease] = {}
-        self._lock = threading.Lock()
+        self.store = store or MemoryStore()
+        # a lease shared by processes is timed by the clock they share
+        self._activity_clock = wall_clock if self.store.shared else clock
 
     # -- reading ----------------------------------------------------------------------------------
     def view(self, robot: str, connection: str | None = None) -> dict:
-        with self._lock:
-            return self._lease(robot).public(connection)
+        with self.store.reading() as tx:
+            return self._lease(tx, robot).public(connection)
 
     def holds(self, robot: str, connection: str) -> bool:
-        with self._lock:
-            lease = self._lease(robot)
-            return lease.holder is not None and lease.connection == connection
+        with self.store.reading() as tx:
+            return _drives(self._lease(tx, robot), connection)
+
+    def driver_connection(self, robot: str) -> str | None:
+        """The connection that drives ``robot`` now (it may be on another process), or None."""
+        with self.store.reading() as tx:
+            lease = self._lease(tx, robot)
+            return lease.connection if lease.holder is not None else None
 
     # -- rules ------------------------------------------------------------------------------------
     def acquire(self, robot: str, user: str, connection: str) -> None:
         """Take a free lease (or refresh one's own); otherwise queue a request and raise."""
-        with self._lock:
-            lease = self._lease(robot)
-            if lease.holder is not None and lease.connection != connection:
-                if Request(user, connection) not in lease.requests:
-                    lease.requests.append(Request(user, connection))
-                raise LeaseHeld(f"{lease.holder} is driving {robot}; your request was sent")
-            self._hand(lease, user, connection)
+        with self.store.writing() as tx:
+            lease = self._lease(tx, robot)
+            held_by = lease.holder if lease.holder is not None and lease.connection != connection else None
+            if held_by is None:
+                self._hand(lease, user, connection)
+            elif Request(user, connection) not in lease.requests:
+                lease.requests.append(Request(user, connection))
+            tx.put(robot, lease)  # the request is kept although the answer is an error
+        if held_by is not None:
+            raise LeaseHeld(f"{held_by} is driving {robot}; your request was sent")
 
     def grant(self, robot: str, by_connection: str, to: str, may_override: bool) -> None:
         """Hand the lease to the connection of ``to`` that asked for it first."""
-        with self._lock:
-            lease = self._lease(robot)
+        with self.store.writing() as tx:
+            lease = self._lease(tx, robot)
             if lease.connection != by_connection and lease.holder is not None and not may_override:
                 raise NotAllowed("only the driver or an operator can hand over control")
             asked = next((r for r in lease.requests if r.user == to), None)
             if asked is None:
                 raise NotAllowed(f"{to} has not asked for control of {robot}")
             self._hand(lease, asked.user, asked.connection)
+            tx.put(robot, lease)
 
     def take_over(self, robot: str, user: str, connection: str) -> str | None:
         """Take the lease whoever holds it; returns the previous holder."""
-        with self._lock:
-            lease = self._lease(robot)
+        with self.store.writing() as tx:
+            lease = self._lease(tx, robot)
             previous = lease.holder
             self._hand(lease, user, connection)
+            tx.put(robot, lease)
             return previous
 
     def touch(self, robot: str, connection: str) -> bool:
         """A command from ``connection``: refresh the lease if it holds it; False if not."""
-        with self._lock:
-            lease = self._lease(robot)
-            if lease.holder is None or lease.connection != connection:
+        with self.store.reading() as tx:  # a shared store writes at most every touch_every_s
+            lease = self._lease(tx, robot)
+            if not _drives(lease, connection):
                 return False
-            lease.last_active = self.clock()
+            if self._activity_clock() - lease.last_active < self.store.touch_every_s:
+                return True
+        with self.store.writing() as tx:
+            lease = self._lease(tx, robot)
+            if not _drives(lease, connection):
+                return False
+            lease.last_active = self._activity_clock()
+            tx.put(robot, lease)
             return True
 
     def release(self, robot: str, connection: str) -> bool:
         """True if ``connection`` held the lease (it is free now)."""
-        with self._lock:
-            lease = self._lease(robot)
-            if lease.holder is None or lease.connection != connection:
+        with self.store.writing() as tx:
+            lease = self._lease(tx, robot)
+            if not _drives(lease, connection):
                 return False
             lease.holder = lease.connection = lease.since = None
+            tx.put(robot, lease)
             return True
 
     def dropped(self, connection: str) -> list[str]:
         """``connection`` closed: its leases are free, its requests gone; the robots it drove."""
         robots = []
-        with self._lock:
-            for robot, lease in self._leases.items():
+        with self.store.writing() as tx:
+            for robot, lease in tx.all().items():
+                before = len(lease.requests)
                 lease.requests = [r for r in lease.requests if r.connection != connection]
-                if lease.holder is not None and lease.connection == connection:
+                drove = lease.holder is not None and lease.connection == connection
+                if drove:
                     lease.holder = lease.connection = lease.since = None
                     robots.append(robot)
+                if drove or len(lease.requests) != before:
+                    tx.put(robot, lease)
         return robots
 
-    # -- inside the lock ----------------------------------------------------------------------------
-    def _lease(self, robot: str) -> Lease:
-        lease = self._leases.get(robot)
+    # -- inside a store transaction -----------------------------------------------------------------
+    def _lease(self, tx, robot: str) -> Lease:
+        if not self.exists(robot):
+            raise NoSuchRobot(f"no robot {robot!r}")
+        lease = tx.get(robot)
         if lease is None:
-            if not self.exists(robot):
-                raise NoSuchRobot(f"no robot {robot!r}")
-            lease = self._leases[robot] = Lease()
-        if lease.holder is not None and self.clock() - lease.last_active > self.timeout_s():
+            lease = Lease()
+            tx.put(robot, lease)  # memory keeps this object; a database writes it only if changed later
+        if lease.holder is not None and self._activity_clock() - lease.last_active > self.timeout_s():
             lease.holder = lease.connection = lease.since = None  # lapsed
         return lease
 
     def _hand(self, lease: Lease, user: str, connection: str) -> None:
         if lease.connection != connection or lease.holder is None:
             lease.since = self.wall_clock()
-        lease.holder, lease.connection, lease.last_active = user, connection, self.clock()
+        lease.holder, lease.connection, lease.last_active = user, connection, self._activity_clock()
         lease.requests = [r for r in lease.requests if r.connection != connection]
+
+
+def _drives(lease: Lease, connection: str) -> bool:
+    return lease.holder is not None and lease.connection == connection
+
+
+# -- stores -------------------------------------------------------------------------------------------
+
+class MemoryStore:
+    """This process's leases, behind one lock (one dashboard process)."""
+
+    shared = False
+    touch_every_s = 0.0  # every command refreshes the lease
+
+    def __init__(self):
+        self._leases: dict[str, Lease] = {}
+        self._lock = threading.Lock()
+
+    @contextmanager
+    def writing(self) -> Iterator["MemoryStore"]:
+        with self._lock:
+            yield self
+
+    reading = writing
+
+    def get(self, robot: str) -> Lease | None:
+        return self._leases.get(robot)
+
+    def put(self, robot: str, lease: Lease) -> None:
+        self._leases[robot] = lease
+
+    def all(self) -> dict[str, Lease]:
+        return dict(self._leases)
+
+
+metadata = MetaData()
+lease_table = Table(
+    "teleop_leases",
+    metadata,
+    Column("robot", String(128), primary_key=True),
+    Column("holder", String(128), nullable=True),
+    Column("connection", String(128), nullable=True),
+    Column("since", Float, nullable=True),  # wall clock
+    Column("last_active", Float, nullable=False),  # wall clock: every process reads the same
+    Column("requests", Text, nullable=False),  # JSON [[user, connection], ...] in the order asked
+)
+
+MIGRATIONS = [Migration(1, "control leases shared by dashboard processes",
+                        lambda conn: metadata.create_all(conn))]
+
+
+class DatabaseStore:
+    """The leases in the dashboard's database, shared by every dashboard process using it.
+    ``writing`` is one write transaction (serialized with every other writer: see the
+    dashboard's Database), so a read-then-write such as a take is atomic across processes."""
+
+    shared = True
+    touch_every_s = 1.0  # a driver's commands refresh the row at most once a second (timeout >= 5 s)
+
+    def __init__(self, db):
+        self.db = db
+
+    @contextmanager
+    def writing(self) -> Iterator["_DatabaseTransaction"]:
+        with self.db.transaction() as conn:
+            yield _DatabaseTransaction(conn)
+
+    @contextmanager
+    def reading(self) -> Iterator["_DatabaseTransaction"]:
+        with self.db.read() as conn:
+            yield _DatabaseTransaction(conn, read_only=True)
+
+
+class _DatabaseTransaction:
+    def __init__(self, conn, read_only: bool = False):
+        self.conn, self.read_only = conn, read_only
+        self._stored: dict[str, tuple] = {}  # what each row held when read, to write only changes
+
+    def get(self, robot: str) -> Lease | None:
+        row = self.conn.execute(select(lease_table).where(lease_table.c.robot == robot)).mappings().first()
+        return None if row is None else self._remember(row)
+
+    def all(self) -> dict[str, Lease]:
+        return {row["robot"]: self._remember(row) for row in self.conn.execute(select(lease_table)).mappings()}
+
+    def put(self, robot: str, lease: Lease) -> None:
+        if self.read_only:
+            return  # a lapse or a new lease seen while reading is written by the next change
+        values = _row(lease)
+        before = self._stored.get(robot)
+        if before == tuple(values.values()):
+            return
+        if before is None:
+            self.conn.execute(lease_table.insert().values(robot=robot, **values))
+        else:
+            self.conn.execute(lease_table.update().where(lease_table.c.robot == robot).values(**values))
+        self._stored[robot] = tuple(values.values())
+
+    def _remember(self, row) -> Lease:
+        lease = Lease(holder=row["holder"], connection=row["connection"], since=row["since"],
+                      last_active=row["last_active"],
+                      requests=[Request(user, conn) for user, conn in json.loads(row["requests"])])
+        self._stored[row["robot"]] = tuple(_row(lease).values())
+        return lease
+
+
+def _row(lease: Lease) -> dict:
+    return {"holder": lease.holder, "connection": lease.connection, "since": lease.since,
+            "last_active": lease.last_active,
+            "requests": json.dumps([[r.user, r.connection] for r in lease.requests])}
+
+
+def store_for(db) -> MemoryStore | DatabaseStore:
+    """The leases' store for a dashboard on ``db``: the database itself when other dashboard
+    processes may share it (``db.shared``: PostgreSQL), else this process's memory."""
+    return DatabaseStore(db) if getattr(db, "shared", False) else MemoryStore()
