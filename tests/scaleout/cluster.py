@@ -1,0 +1,112 @@
+"""The scaled-out dashboard the tests run against (see conftest.py): what it is made of, its
+nginx configuration and settings, and how a test talks to it through nginx."""
+
+from __future__ import annotations
+
+import os
+import signal
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import requests
+import socketio
+from servers import AgentProcess, LiveServer
+
+from services import Nginx, Postgres, Redis
+
+RELAY = Path(__file__).resolve().parent / "relay"
+ROBOT = "testbot"
+LEASE_TIMEOUT_S = 5  # the smallest the teleop settings allow: the failover test waits it out
+NODE_COOKIE = "dashboard_node"  # lets a test choose its process; without it, the client's address
+
+# The nginx configuration of docs/deploy.md ("Scaled-out course setup"), with test ports.
+UPSTREAM = """\
+    map $http_upgrade $connection_upgrade {{ default upgrade; "" close; }}
+    map $cookie_{cookie} $dashboard_sticky {{ "" $remote_addr; default $cookie_{cookie}; }}
+    upstream dashboards {{
+        hash $dashboard_sticky consistent;
+        server 127.0.0.1:{a} max_fails=1 fail_timeout=10s;
+        server 127.0.0.1:{b} max_fails=1 fail_timeout=10s;
+    }}
+    server {{
+        listen 127.0.0.1:{port};
+        client_max_body_size 2m;
+        location / {{
+            proxy_pass http://dashboards;
+            proxy_http_version 1.1;
+            proxy_set_header Upgrade $http_upgrade;
+            proxy_set_header Connection $connection_upgrade;
+            proxy_set_header Host $http_host;
+            proxy_set_header X-Forwarded-For $proxy_add_x_forwarded_for;
+            proxy_set_header X-Forwarded-Proto $scheme;
+            proxy_read_timeout 1h;
+            proxy_buffering off;
+            proxy_next_upstream error timeout;
+            add_header X-Upstream $upstream_addr always;
+        }}
+    }}
+"""
+
+
+@dataclass
+class Cluster:
+    root: Path
+    postgres: Postgres
+    redis: Redis
+    agent: AgentProcess
+    a: LiveServer
+    b: LiveServer
+    nginx: Nginx
+    url: str
+    tokens: dict[str, str] = field(default_factory=dict)
+    clients: list = field(default_factory=list)
+
+    def route_to(self, server: LiveServer) -> str:
+        """A value of the node cookie that nginx sends to ``server``."""
+        port = f"127.0.0.1:{server.port}"
+        for i in range(200):
+            value = f"n{i}"
+            resp = requests.get(self.url + "/healthz", cookies={NODE_COOKIE: value}, timeout=5)
+            if resp.headers.get("X-Upstream") == port:
+                return value
+        raise AssertionError(f"no cookie value routes to {port}")
+
+    def sio(self, role: str, namespace: str, via: LiveServer) -> socketio.Client:
+        """A Socket.IO client through nginx, stuck to ``via`` (long-polling first, then the
+        WebSocket upgrade: both must reach the same process)."""
+        client = socketio.Client(reconnection=False)
+        client.connect(self.url, namespaces=[namespace], auth={"token": self.tokens[role]},
+                       headers={"Cookie": f"{NODE_COOKIE}={self.route_to(via)}"}, wait_timeout=10)
+        self.clients.append(client)
+        return client
+
+    def state(self, via: LiveServer) -> dict:
+        resp = requests.get(f"{self.url}/api/teleop/{ROBOT}/state", timeout=5,
+                            headers={"Authorization": f"Bearer {self.tokens['viewer']}"},
+                            cookies={NODE_COOKIE: self.route_to(via)})
+        assert resp.status_code == 200, resp.text
+        return resp.json()
+
+
+def settings_toml(database_url: str, redis: Redis, agent: AgentProcess, secret_key: str) -> str:
+    return f"""\
+database_url = "{database_url}"
+message_queue = "{redis.url(0)}"
+rate_limit_storage = "{redis.url(1)}"
+secret_key = "{secret_key}"
+robots = ["{agent.address}"]
+robot_token_file = "{agent.token_file}"
+
+[proxy_fix]
+x_for = 1
+x_proto = 1
+
+[packages.teleop]
+lease_timeout_s = {LEASE_TIMEOUT_S}
+"""
+
+
+def kill(server: LiveServer) -> None:
+    """The process dies at once (no shutdown of its own): SIGKILL to its whole group."""
+    os.killpg(server.proc.pid, signal.SIGKILL)
+    server.proc.wait(timeout=10)

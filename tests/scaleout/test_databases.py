@@ -1,0 +1,224 @@
+"""The dashboard's tables on PostgreSQL as on SQLite: migrations that two processes run at once,
+atomic read-then-write transactions, every core and package table, and the shared leases."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import pytest
+from helpers import ROOT, PASSWORD
+from sqlalchemy import text
+
+from dashboard.auth import audit, embed_links, roles, sessions, setup_link, tokens, users
+from dashboard.storage import Database, migrate
+from dashboard.storage.migrations import current_version
+from dashboard.storage.schema import CORE_MIGRATIONS
+
+from services import Postgres, missing_binaries
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def _load(package: str, name: str):
+    spec = importlib.util.spec_from_file_location(f"{package}_{name}_db", ROOT / "packages" / package / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+lease = _load("teleop", "lease")
+autolab_store = _load("autolab", "store")
+
+
+@pytest.fixture(scope="module")
+def postgres():
+    missing = missing_binaries()
+    if missing:
+        pytest.fail(f"missing {', '.join(missing)}: run `make test` (it installs Debian's postgresql as root)")
+    server = Postgres()
+    yield server
+    server.stop()
+
+
+_names = iter(range(10_000))
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def url(request, tmp_path):
+    """A new, empty database of each kind."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'd.db'}"
+    return request.getfixturevalue("postgres").create_database(f"t{next(_names)}")
+
+
+@pytest.fixture
+def db(url):
+    database = Database(url)
+    yield database
+    database.dispose()
+
+
+def test_two_processes_migrating_an_empty_database_at_once_both_succeed_once(url):
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(ROOT / 'packages' / 'autolab')!r})
+        from dashboard.auth import roles
+        from dashboard.storage import Database, migrate
+        from dashboard.storage.schema import CORE_MIGRATIONS
+        import store
+        db = Database({url!r})
+        print(migrate(db, "core", CORE_MIGRATIONS), migrate(db, "autolab", store.MIGRATIONS))
+        roles.ensure_builtin_roles(db)
+        roles.seed_default_grants(db, {{"x.view": ["viewer"]}})
+    """)
+    procs = [subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(4)]
+    results = [p.communicate(timeout=120) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [err for _, err in results]
+    assert [out.split() for out, _ in results] == [["1", "1"]] * 4
+    db = Database(url)
+    assert current_version(db, "core") == 1 and current_version(db, "autolab") == 1
+    assert {r["name"] for r in roles.list_roles(db)} == set(roles.BUILTIN_ROLES)
+    assert roles.permissions_of(db, "viewer") == {"x.view"}  # seeded once, not four times
+    db.dispose()
+
+
+def test_core_tables(db):
+    migrate(db, "core", CORE_MIGRATIONS)
+    roles.ensure_builtin_roles(db)
+    ada = users.create_user(db, "ada", PASSWORD, "operator", "Ada")
+    with pytest.raises(users.UserError):
+        users.create_user(db, "ada", PASSWORD, "viewer")
+    assert users.authenticate(db, "ada", PASSWORD)["id"] == ada["id"]
+    sid = sessions.create(db, ada["id"], 3600, "127.0.0.1")
+    assert sessions.load(db, sid)["name"] == "ada"
+    secret, info = tokens.create(db, ada["id"], "operator", "ci", 3600)
+    assert tokens.resolve(db, secret)["user"] == "ada" and info["expires_at"] > time.time()
+    roles.create_role(db, "tutor", "Helps")
+    roles.set_permissions(db, "tutor", ["a.b"], {"a.b"})
+    assert roles.permissions_of(db, "tutor") == {"a.b"}
+    audit.record(db, "ada", "login", "", ok=True, ip="127.0.0.1", note="x")
+    assert audit.recent(db, 5)[0]["action"] == "login"
+    grant = embed_links.create(db, "k" * 32, "camera", "view", "viewer", 60, "ada")
+    assert grant
+    token = setup_link.issue(db)  # no admin yet
+    assert setup_link.is_valid(db, token) and setup_link.claim(db, token) and not setup_link.claim(db, token)
+    users.remove_user(db, "ada")
+    assert sessions.load(db, sid) is None  # its sessions went with it (foreign keys)
+
+
+def test_autolab_tables_keep_ids_and_times(db):
+    migrate(db, "autolab", autolab_store.MIGRATIONS)
+    store = autolab_store.Store(db)
+    at = 1797318826.123456  # a UNIX time needs 8 bytes: PostgreSQL's REAL would round it by minutes
+    first = store.insert_job("exp", "agent", 1, {"d": 1}, {"a": 2}, "ada", at, "queued")
+    second = store.insert_job("exp", "agent", 1, {}, {}, "ada", at, "queued")
+    assert second == first + 1
+    assert store.job(first, full=True)["created_at"] == at
+    store.add_step(first, "start", "ok", "", at)
+    store.add_episode(first, 1, "ep1", {"bot": {}}, at)
+    store.end_episode(first, 1, "done", "finished", "", at + 1)
+    assert store.set_job_state(first, "running", "", at, started=True, only_from=("queued",))
+    assert not store.set_job_state(first, "running", "", at, only_from=("queued",))
+    assert store.episode(first, 1)["ended_at"] == at + 1 and store.steps(first)[0]["at"] == at
+
+
+class Clock:
+    def __init__(self):
+        self.now = 1_800_000_000.0
+
+    def __call__(self):
+        return self.now
+
+
+def _leases(db, clock, timeout=30.0):
+    """What one dashboard process makes (its own object, the shared database)."""
+    return lease.Leases(exists=lambda robot: robot == "bot", timeout_s=lambda: timeout, clock=time.monotonic,
+                        wall_clock=clock, store=lease.DatabaseStore(db))
+
+
+def test_a_lease_is_shared_by_processes_through_the_database(db):
+    migrate(db, "teleop", lease.MIGRATIONS)
+    clock = Clock()
+    a, b = _leases(db, clock), _leases(db, clock)
+    a.acquire("bot", "ada", "sid-a")
+    with pytest.raises(lease.LeaseHeld):
+        b.acquire("bot", "bob", "sid-b")
+    assert b.holds("bot", "sid-a") and not b.touch("bot", "sid-b")
+    assert b.view("bot", "sid-b") == {"holder": "ada", "since": clock.now, "requests": ["bob"], "yours": False}
+    assert b.driver_connection("bot") == "sid-a"
+    a.grant("bot", "sid-a", "bob", may_override=False)
+    assert a.holds("bot", "sid-b") and b.view("bot")["requests"] == []
+    assert b.dropped("sid-b") == ["bot"] and a.view("bot")["holder"] is None
+    with pytest.raises(lease.NoSuchRobot):
+        a.view("ghost")
+
+
+def test_a_shared_lease_lapses_on_the_shared_clock_and_commands_keep_it(db):
+    migrate(db, "teleop", lease.MIGRATIONS)
+    clock = Clock()
+    a, b = _leases(db, clock), _leases(db, clock)
+    a.acquire("bot", "ada", "sid-a")
+    for _ in range(40):  # a driver sending commands for 40 s keeps it (written once a second)
+        clock.now += 1
+        assert a.touch("bot", "sid-a")
+    clock.now += 29
+    assert b.view("bot")["holder"] == "ada"
+    clock.now += 2  # 31 s since the last written command
+    assert b.view("bot")["holder"] is None
+    b.acquire("bot", "bob", "sid-b")  # the dead process's lease is free
+    assert not a.touch("bot", "sid-a")
+
+
+def test_of_many_concurrent_takes_in_two_processes_exactly_one_wins(db):
+    migrate(db, "teleop", lease.MIGRATIONS)
+    clock = Clock()
+    processes = [_leases(db, clock), _leases(db, clock)]
+    won, held, start = [], [], threading.Barrier(8)
+
+    def take(i):
+        start.wait()
+        try:
+            processes[i % 2].acquire("bot", f"user{i}", f"sid-{i}")
+            won.append(i)
+        except lease.LeaseHeld:
+            held.append(i)
+
+    threads = [threading.Thread(target=take, args=(i,)) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    assert len(won) == 1 and len(held) == 7
+    assert processes[1].view("bot")["holder"] == f"user{won[0]}"
+    assert sorted(processes[0].view("bot")["requests"]) == sorted(f"user{i}" for i in held)
+
+
+def test_postgres_write_transactions_are_serialized(postgres):
+    """The rule the code above relies on: a read-then-write transaction never interleaves with
+    another writer (PostgreSQL: the advisory lock every write transaction takes first)."""
+    db = Database(postgres.create_database(f"t{next(_names)}"))
+    with db.transaction() as conn:
+        conn.execute(text("CREATE TABLE counter (n INTEGER NOT NULL)"))
+        conn.execute(text("INSERT INTO counter VALUES (0)"))
+
+    def bump():
+        for _ in range(20):
+            with db.transaction() as conn:
+                n = conn.execute(text("SELECT n FROM counter")).scalar_one()
+                conn.execute(text("UPDATE counter SET n = :n"), {"n": n + 1})
+
+    threads = [threading.Thread(target=bump) for _ in range(5)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    with db.read() as conn:
+        assert conn.execute(text("SELECT n FROM counter")).scalar_one() == 100  # no lost update
+    db.dispose()

@@ -1,0 +1,75 @@
+"""Two dashboard processes behind nginx, sharing PostgreSQL and Redis (issue 18 point 3)."""
+
+import time
+
+import pytest
+import requests
+from helpers import wait_for
+
+from cluster import ROBOT
+
+pytestmark = pytest.mark.timeout(300)  # the module's first test starts the whole cluster
+
+
+def call(client, event, data, namespace="/teleop"):
+    return client.call(event, data, namespace=namespace, timeout=10)
+
+
+def test_both_processes_serve_one_database_through_nginx(cluster):
+    """Users and tokens made by the command line on A's data dir work on B and on A (one
+    schema, created once although both started at once on an empty database)."""
+    for server in (cluster.a, cluster.b):
+        route = {"dashboard_node": cluster.route_to(server)}
+        resp = requests.get(cluster.url + "/api/robots", cookies=route, timeout=5,
+                            headers={"Authorization": f"Bearer {cluster.tokens['op1']}"})
+        assert resp.status_code == 200, resp.text
+        assert resp.headers["X-Upstream"] == f"127.0.0.1:{server.port}"
+        assert [r["name"] for r in resp.json()] == [ROBOT]
+        unauth = requests.get(cluster.url + "/api/robots", cookies=route, timeout=5)
+        assert unauth.status_code == 401
+
+
+def test_an_event_emitted_in_b_reaches_a_viewer_connected_to_a(cluster):
+    viewer = cluster.sio("viewer", "/relay", via=cluster.a)
+    shouter = cluster.sio("op2", "/relay", via=cluster.b)
+    heard = []
+    viewer.on("heard", heard.append, namespace="/relay")
+    a_pid = call(viewer, "whoami", None, "/relay")["pid"]
+    b_pid = call(shouter, "whoami", None, "/relay")["pid"]
+    assert a_pid != b_pid  # two processes indeed
+    answer = call(shouter, "shout", {"text": "from B"}, "/relay")
+    assert answer["ok"] and answer["pid"] == b_pid
+    assert wait_for(lambda: heard, 10), "the viewer on A never received B's event"
+    assert heard[0] == {"text": "from B", "pid": b_pid}
+    assert viewer.transport() == "websocket"  # polling, then the upgrade, both through nginx to A
+
+
+def test_a_lease_taken_via_a_blocks_a_driver_on_b(cluster):
+    driver = cluster.sio("op1", "/teleop", via=cluster.a)
+    other = cluster.sio("op2", "/teleop", via=cluster.b)
+    assert call(driver, "join", {"robot": ROBOT})["ok"]
+    assert call(other, "join", {"robot": ROBOT})["ok"]
+    assert call(driver, "acquire", {"robot": ROBOT})["ok"]
+    held = call(other, "acquire", {"robot": ROBOT})
+    assert held["ok"] is False and held["error"]["code"] == "lease_held", held
+    assert "op1 is driving" in held["error"]["message"]
+    refused = call(other, "drive", {"robot": ROBOT, "v": 0.3, "omega": 0, "seq": 1})
+    assert refused["error"]["code"] == "not_driver"
+    state_b = cluster.state(via=cluster.b)
+    assert state_b["lease"]["holder"] == "op1" and state_b["lease"]["requests"] == ["op2"]
+    # the driver on A drives; B's refused commands never reach the robot
+    seq = 0
+    deadline = time.monotonic() + 15
+    moving = False
+    while time.monotonic() < deadline and not moving:
+        seq += 1
+        call(driver, "drive", {"robot": ROBOT, "v": 0.2, "omega": 0, "seq": seq})
+        moving = ((cluster.state(via=cluster.b)["measured"] or {}).get("v") or 0) > 0.05
+        time.sleep(0.1)
+    assert moving, "the robot never moved for the driver on A"
+    assert call(other, "drive", {"robot": ROBOT, "v": -0.3, "omega": 0, "seq": 2})["error"]["code"] == "not_driver"
+    # released via A: B may take it now
+    assert call(driver, "release", {"robot": ROBOT})["ok"]
+    assert call(other, "acquire", {"robot": ROBOT})["ok"]
+    assert call(driver, "acquire", {"robot": ROBOT})["error"]["code"] == "lease_held"
+    assert call(other, "release", {"robot": ROBOT})["ok"]
