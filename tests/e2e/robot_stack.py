@@ -34,7 +34,7 @@ class Stack:
             try:
                 if requests.get(self.url + "/healthz", timeout=1).ok:
                     break
-            except requests.ConnectionError:
+            except (requests.ConnectionError, requests.Timeout):  # gunicorn listens before its worker answers
                 time.sleep(0.1)
         for name, role in [("ada", "operator"), ("bob", "operator"), ("val", "viewer"), ("root", "admin")]:
             assert cli("users", "add", name, "--role", role, data_dir=data_dir, input=PASSWORD + "\n").returncode == 0

@@ -174,10 +174,11 @@ def test_frozen_camera_holds_motion(stack, new_page):
     assert stack.wait(lambda: stack.speed() == 0.0, timeout=1)
 
 
-def dashboard_process(stack) -> psutil.Process:
-    """The `dashboard serve` process that scripts/run-dev.sh started (not the agent)."""
+def dashboard_processes(stack) -> list[psutil.Process]:
+    """The `dashboard serve` processes that scripts/run-dev.sh started (gunicorn's master and its
+    worker, which answers; not the agent)."""
     children = psutil.Process(stack.proc.pid).children(recursive=True)
-    return next(p for p in children if "serve" in p.cmdline())
+    return [p for p in children if "serve" in p.cmdline()]
 
 
 def test_a_slow_moment_holds_motion_and_the_page_drives_again_by_itself(stack, new_page):
@@ -185,10 +186,13 @@ def test_a_slow_moment_holds_motion_and_the_page_drives_again_by_itself(stack, n
     take_control(page)
     page.keyboard.down("KeyW")
     assert stack.wait(lambda: stack.speed() > 0.1, timeout=3)
-    dashboard = dashboard_process(stack)
-    dashboard.suspend()  # SIGSTOP: a Wi-Fi hiccup or a loaded host, as the browser sees it
+    dashboard = dashboard_processes(stack)
+    assert dashboard
+    for p in dashboard:
+        p.suspend()  # SIGSTOP: a Wi-Fi hiccup or a loaded host, as the browser sees it
     time.sleep(0.6)
-    dashboard.resume()
+    for p in dashboard:
+        p.resume()
     hold = page.locator("#hold-reason")
     expect(hold).to_contain_text("commands are slow", timeout=3000)
     expect(hold).to_contain_text("resuming once answers stay under")  # it says what it waits for
