@@ -17,12 +17,17 @@ from services import Nginx, Postgres, Redis
 RELAY = Path(__file__).resolve().parent / "relay"
 ROBOT = "testbot"
 LEASE_TIMEOUT_S = 5  # the smallest the teleop settings allow: the failover test waits it out
-NODE_COOKIE = "dashboard_node"  # lets a test choose its process; without it, the client's address
+NODE_COOKIE = "dashboard_node"  # which process a browser sticks to (nginx sets it; a test picks it)
 
-# The nginx configuration of docs/deploy.md ("Scaled-out course setup"), with test ports.
+# The nginx configuration of docs/deploy.md ("Scaled-out course setup"), with test ports and
+# without the cookie's Secure attribute (the test serves plain HTTP on loopback).
 UPSTREAM = """\
     map $http_upgrade $connection_upgrade {{ default upgrade; "" close; }}
     map $cookie_{cookie} $dashboard_sticky {{ "" $remote_addr; default $cookie_{cookie}; }}
+    map $cookie_{cookie} $dashboard_node_cookie {{
+        "" "{cookie}=$request_id; Path=/; HttpOnly; SameSite=Lax";
+        default "";
+    }}
     upstream dashboards {{
         hash $dashboard_sticky consistent;
         server 127.0.0.1:{a} max_fails=1 fail_timeout=10s;
@@ -42,7 +47,8 @@ UPSTREAM = """\
             proxy_read_timeout 1h;
             proxy_buffering off;
             proxy_next_upstream error timeout;
-            add_header X-Upstream $upstream_addr always;
+            add_header Set-Cookie $dashboard_node_cookie always;
+            add_header X-Upstream $upstream_addr always;  # the tests' view of where nginx sent it
         }}
     }}
 """

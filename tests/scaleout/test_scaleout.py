@@ -29,6 +29,21 @@ def test_both_processes_serve_one_database_through_nginx(cluster):
         assert unauth.status_code == 401
 
 
+def test_nginx_sticks_a_browser_to_one_process_by_its_cookie(cluster):
+    """A browser without the node cookie is given one; with it, every request goes to the same
+    process (Socket.IO's long-polling requests must); different cookies spread over both."""
+    seen = set()
+    for _ in range(12):
+        browser = requests.Session()
+        first = browser.get(cluster.url + "/login", timeout=5)
+        assert first.status_code == 200 and browser.cookies.get("dashboard_node")
+        upstreams = {browser.get(cluster.url + "/healthz", timeout=5).headers["X-Upstream"] for _ in range(5)}
+        assert len(upstreams) == 1, upstreams
+        assert "dashboard_node" not in browser.get(cluster.url + "/healthz", timeout=5).headers.get("Set-Cookie", "")
+        seen |= upstreams
+    assert seen == {f"127.0.0.1:{cluster.a.port}", f"127.0.0.1:{cluster.b.port}"}
+
+
 def test_an_event_emitted_in_b_reaches_a_viewer_connected_to_a(cluster):
     viewer = cluster.sio("viewer", "/relay", via=cluster.a)
     shouter = cluster.sio("op2", "/relay", via=cluster.b)
