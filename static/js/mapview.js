@@ -1,6 +1,6 @@
 // A gd1 map drawn as SVG in metres (y up in the map, down in SVG), and trajectories on it.
 // Shared by the pages that show a map (served by the shell: the Autolab report, the Drive page).
-// window.MapView.draw(svg, map) -> {height}; .path(svg, map, points, color, label) draws one;
+// window.MapView.draw(svg, map) -> {height}; .path(svg, map, points, color, label, {dot}) draws one;
 // .robot(svg, map, pose, color) draws (or moves) a robot marker pointing along its yaw.
 (function () {
   "use strict";
@@ -51,12 +51,12 @@
     return { height: rows * ts };
   }
 
-  function path(svg, map, points, color, label) {
+  function path(svg, map, points, color, label, opts) { // opts.dot: false draws no dot at the end
     const h = map.tiles.length * map.tile_size;
     const line = el("polyline", { points: points.map((p) => `${p.x},${h - p.y}`).join(" "), fill: "none",
                                   stroke: color, "stroke-width": 0.015, "stroke-opacity": 0.85, class: "trajectory" }, svg);
     if (label) el("title", {}, line).textContent = label;
-    if (points.length) {
+    if (points.length && !(opts && opts.dot === false)) {
       const last = points[points.length - 1];
       el("circle", { cx: last.x, cy: h - last.y, r: 0.03, fill: color }, svg);
     }

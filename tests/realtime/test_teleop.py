@@ -202,6 +202,13 @@ def test_health_matches_psutil_and_checks_report(robot_app):
     assert "dashboard.cpu" in checks and "dashboard.disk" in checks
 
 
+class AnyInt:
+    """Equal to any int: the lease's read number (rev) rises with every read."""
+
+    def __eq__(self, other):
+        return isinstance(other, int) and not isinstance(other, bool)
+
+
 def test_the_lease_belongs_to_a_connection(robot_app):
     """Two connections of one user (two tabs): only the one that acquired drives; closing it
     stops the robot and frees the lease, and the other tab still cannot drive until it acquires."""
@@ -211,7 +218,8 @@ def test_the_lease_belongs_to_a_connection(robot_app):
     assert call(tab2, "drive", {"robot": ROBOT, "v": 0.2, "omega": 0, "seq": 1})["error"]["code"] == "not_driver"
     assert call(tab2, "acquire", {"robot": ROBOT})["error"]["code"] == "lease_held"  # a request, as anyone's
     assert call(tab2, "join", {"robot": ROBOT})["state"]["lease"] == {
-        "holder": "operator", "since": pytest.approx(time.time(), abs=5), "requests": ["operator"], "yours": False}
+        "holder": "operator", "since": pytest.approx(time.time(), abs=5), "requests": ["operator"], "yours": False,
+        "rev": AnyInt()}
     assert call(tab1, "drive", {"robot": ROBOT, "v": 0.2, "omega": 0, "seq": 1})["held"] is None
     assert wait_for(lambda: speed(robot_app) > 0.05, 2)
     tab1.disconnect(namespace="/teleop")

@@ -8,7 +8,7 @@
   const root = document.getElementById("drive");
   if (!root) return;
   const cfg = {
-    robot: root.dataset.robot, camera: root.dataset.camera, stateUrl: root.dataset.stateUrl,
+    robot: root.dataset.robot, camera: root.dataset.camera, recordingsUrl: root.dataset.recordingsUrl,
     user: root.dataset.user, canDrive: root.dataset.canDrive === "true", canOverride: root.dataset.canOverride === "true",
     maxSpeed: Number(root.dataset.maxSpeed), maxTurn: Number(root.dataset.maxTurn),
     staleMs: Number(root.dataset.staleMs), maxRttMs: Number(root.dataset.maxRttMs), rateHz: Number(root.dataset.rateHz),
@@ -19,6 +19,7 @@
     clear: $("clear-estop"), estop: $("estop"), estopNote: $("estop-note"), requests: $("requests"), joystick: $("joystick"),
     speed: $("speed"), speedValue: $("speed-value"), commanded: $("commanded"), acked: $("acked"),
     measured: $("measured"), rtt: $("rtt"), reset: $("reset"), hold: $("hold-reason"), age: $("video-age"), fps: $("video-fps"),
+    record: $("record"), recordStatus: $("record-status"), recordings: $("recordings"), recordingsEmpty: $("recordings-empty"),
   };
   const socket = window.io("/teleop", window.dashboard.socketOptions());
   const state = { holder: null, yours: false, estop: false, connected: false };
@@ -33,13 +34,21 @@
   }) : null;
 
   // --- lease and state -----------------------------------------------------------------------
-  // The lease belongs to this connection (this tab), not to the user: only the socket's state
-  // says whether it is ours ("yours"); the REST poll can only show that it no longer is.
+  // The state comes pushed over this socket (5 times a second, and at once after a change), each
+  // time saying whether the lease is this connection's ("yours": the lease belongs to a tab, not a
+  // user). Events are handled concurrently on the server, so an answer or a push read before a
+  // Take control can arrive after it: every state carries the number of its lease read (rev), and
+  // an older one than the newest seen is old news, never rendered (it would undo "You are driving").
   const iDrive = () => state.connected && state.yours;
+  let newestRev = -1;
   function render(s) {
+    const rev = s.lease && typeof s.lease.rev === "number" ? s.lease.rev : null;
+    if (rev !== null) {
+      if (rev < newestRev) return;
+      newestRev = rev;
+    }
     state.holder = s.lease.holder;
-    if ("yours" in s.lease) state.yours = s.lease.yours;
-    else if (s.lease.holder !== cfg.user) state.yours = false;
+    state.yours = !!s.lease.yours;
     state.estop = !!s.estop;
     ui.lease.textContent = !s.online ? `${cfg.robot} is offline`
       : iDrive() ? "You are driving."
@@ -73,6 +82,9 @@
     }));
     ui.measured.textContent = s.measured ? `${num(s.measured.v)} m/s · ${num(s.measured.omega)} rad/s` : "—";
     if (state.estop) ui.acked.textContent = "stopped (e-stop)";
+    map.show(s.online ? s.pose : null);
+    leds.render(s.leds);
+    record.render(s.recording || null);
   }
   const num = (x) => (typeof x === "number" ? x.toFixed(2) : "—");
   function telemetry(t) { // what the robot measures, as it reports it (fields it lacks read "—")
@@ -90,18 +102,15 @@
     // events run concurrently on the server: a state event may have missed this connection
     if (ack && ack.state) render(ack.state);
   }
-  // The join's answer can arrive after a newer "state" event (the join waits for the robot's
-  // state while a quick acquire is broadcast): then it is older news and must not undo "yours".
-  let newerState = false;
   socket.on("connect", () => {
     state.connected = true;
-    newerState = false;
-    socket.emit("join", { robot: cfg.robot }, (ack) => { if (ack && ack.ok && !newerState) render(ack.state); });
+    newestRev = -1; // a new connection (perhaps to a restarted dashboard) counts afresh
+    socket.emit("join", { robot: cfg.robot }, (ack) => { if (ack && ack.ok) render(ack.state); });
   });
   socket.on("disconnect", () => {
     state.connected = false; state.yours = false; moving = false; setHold("disconnected from the dashboard", true);
   });
-  socket.on("state", (s) => { newerState = true; render(s); });
+  socket.on("state", render);
   ui.acquire.addEventListener("click", () => socket.emit("acquire", { robot: cfg.robot }, show));
   ui.release.addEventListener("click", () => { sendStop(); socket.emit("release", { robot: cfg.robot }, show); });
   ui.takeover.addEventListener("click", () => socket.emit("takeover", { robot: cfg.robot }, show));
@@ -110,9 +119,143 @@
   function estop() { input.keys.clear(); input.joystick = null; sendStop(); socket.emit("estop", { robot: cfg.robot }, show); }
   ui.estop.addEventListener("click", estop);
 
-  setInterval(async () => { // measured velocity and pose, 5 times a second
-    try { render(await window.dashboard.api("GET", cfg.stateUrl)); } catch (e) { /* shown by the socket state */ }
-  }, 200);
+  // --- the map: the robot and its trail -------------------------------------------------------
+  const map = (function () {
+    const svg = $("drive-map"), note = $("map-note"), data = $("drive-map-data");
+    if (!svg || !data || !window.MapView) return { show() {} };
+    const gd1 = JSON.parse(data.textContent);
+    window.MapView.draw(svg, gd1);
+    const TRAIL_MAX = 1500, MIN_STEP_M = 0.01, JUMP_M = 0.5; // 5 min at 5 Hz; a jump is a reset, not a drive
+    let trail = [], line = null, marker = null, lost = 0;
+    function clear() { trail = []; if (line) { line.remove(); line = null; } }
+    $("clear-trail").addEventListener("click", clear);
+    function show(pose) {
+      if (!pose) { // hidden only after a second without a position, not for one late push
+        if (++lost >= 5) { svg.hidden = true; note.hidden = false; note.textContent = `${cfg.robot} reports no position right now: the map is hidden until it does.`; }
+        return;
+      }
+      lost = 0; svg.hidden = false; note.hidden = true;
+      const last = trail[trail.length - 1];
+      const step = last ? Math.hypot(pose.x - last.x, pose.y - last.y) : Infinity;
+      if (step > JUMP_M && last) clear();
+      if (step >= MIN_STEP_M) {
+        trail.push({ x: pose.x, y: pose.y });
+        if (trail.length > TRAIL_MAX) trail.shift();
+        if (line) line.remove();
+        line = window.MapView.path(svg, gd1, trail, "#1f6feb", null, { dot: false }); // the marker shows the end
+        if (marker) svg.appendChild(marker); // the robot above its trail
+      }
+      marker = window.MapView.robot(svg, gd1, pose, "#1f6feb", marker);
+      svg.dataset.trail = String(trail.length);
+      svg.dataset.pose = `${pose.x.toFixed(3)},${pose.y.toFixed(3)},${pose.yaw.toFixed(3)}`;
+    }
+    return { show };
+  })();
+
+  // --- LEDs: the driver sets them; everyone sees what the robot reports -----------------------------
+  const leds = (function () {
+    const shown = $("led-shown"), note = $("led-note"), presets = document.querySelectorAll(".led-preset");
+    const picker = $("led-colour"), apply = $("led-apply");
+    const NAMES = ["front_left", "back_left", "center", "back_right", "front_right"];
+    const hex = (c) => "#" + ["r", "g", "b"].map((k) => Math.round(255 * Math.max(0, Math.min(1, Number(c[k]) || 0)))
+      .toString(16).padStart(2, "0")).join("");
+    const rgb = (h) => ({ r: parseInt(h.slice(1, 3), 16) / 255, g: parseInt(h.slice(3, 5), 16) / 255, b: parseInt(h.slice(5, 7), 16) / 255 });
+    presets.forEach((b) => { b.querySelector(".led-swatch").style.background = b.dataset.colour; }); // the CSP forbids inline styles
+    function set(colour) {
+      const all = Object.fromEntries(NAMES.map((n) => [n, rgb(colour)]));
+      note.textContent = "Setting the LEDs…";
+      socket.emit("leds", { robot: cfg.robot, leds: all }, (ack) => {
+        note.textContent = ack && ack.ok ? `Set to ${colour}.` : `Not set: ${ack ? ack.error.message : "no answer"}`;
+      });
+    }
+    presets.forEach((b) => b.addEventListener("click", () => set(b.dataset.colour)));
+    if (apply) apply.addEventListener("click", () => set(picker.value));
+    let driving = null;
+    function render(reported) {
+      if (!shown) return;
+      if (reported && typeof reported === "object") {
+        const names = NAMES.filter((n) => reported[n] && typeof reported[n] === "object");
+        shown.replaceChildren(...names.map((n) => {
+          const dot = document.createElement("span");
+          dot.className = "led-swatch"; dot.style.background = hex(reported[n]); dot.title = n; dot.dataset.led = n; dot.dataset.colour = hex(reported[n]);
+          return dot;
+        }));
+        if (!names.length) shown.textContent = "all off";
+      }
+      if (apply && driving !== iDrive()) { // enabled for the driver only (the server checks it again)
+        driving = iDrive();
+        presets.forEach((b) => { b.disabled = !driving; });
+        picker.disabled = apply.disabled = !driving;
+        note.textContent = driving ? "The LEDs change for everyone who sees the robot." : "Take control to set the LEDs.";
+      }
+    }
+    return { render };
+  })();
+
+  // --- recording this drive (rerun .rrd), and the robot's recordings ------------------------------
+  const record = (function () {
+    let current = null;
+    const mib = (n) => `${(n / 2 ** 20).toFixed(1)} MiB`;
+    function render(rec) {
+      const was = current;
+      current = rec;
+      if (ui.record) {
+        ui.record.hidden = !iDrive() && !rec;
+        ui.record.textContent = rec ? "■ Stop recording" : "● Record";
+        ui.record.dataset.recording = String(!!rec);
+        ui.record.disabled = !!rec && !iDrive();
+      }
+      if (ui.recordStatus) ui.recordStatus.textContent = rec ? `Recording (${rec.user}): ${Math.round(rec.duration_s)} s · ${rec.frames} frames · ${mib(rec.size)}` : "";
+      if ((was && !rec) || (!was && rec)) list(); // one started or ended: the list changed
+    }
+    if (ui.record) ui.record.addEventListener("click", () => {
+      const event = current ? "record_stop" : "record_start";
+      socket.emit(event, { robot: cfg.robot }, (ack) => {
+        if (ack && ack.ok === false) ui.recordStatus.textContent = `Not recorded: ${ack.error.message}`;
+        list();
+      });
+    });
+    const when = (t) => new Date(t * 1000).toLocaleString();
+    function link(text, href, cls) {
+      const a = document.createElement("a");
+      a.href = href; a.textContent = text; a.className = cls;
+      return a;
+    }
+    async function list() {
+      let items;
+      try { items = await window.dashboard.api("GET", cfg.recordingsUrl); } catch (e) { return; }
+      ui.recordingsEmpty.hidden = items.length > 0;
+      ui.recordings.replaceChildren(...items.map((r) => {
+        const li = document.createElement("li");
+        li.className = "recording"; li.dataset.recording = r.id;
+        const what = document.createElement("span");
+        what.textContent = `${when(r.started)} · ${r.user} · ${Math.round(r.duration_s)} s · ${r.frames} frames · ${mib(r.size)}`
+          + (r.recording ? " · recording…" : r.stopped_because && r.stopped_because !== "stopped" ? ` · stopped: ${r.stopped_because}` : "");
+        const actions = document.createElement("span");
+        actions.className = "row recording-actions";
+        if (!r.recording) actions.append(link("Download", r.urls.file, "button secondary recording-download"));
+        if (r.urls.viewer) {
+          const v = link("Open in viewer", r.urls.viewer, "button secondary recording-viewer");
+          v.target = "_blank"; v.rel = "noopener";
+          actions.append(v);
+        }
+        if (r.urls.delete) {
+          const b = document.createElement("button");
+          b.type = "button"; b.className = "secondary recording-delete"; b.textContent = "Delete";
+          b.addEventListener("click", async () => {
+            if (!window.confirm(`Delete the recording of ${when(r.started)}?`)) return;
+            try { await window.dashboard.api("DELETE", r.urls.delete); } catch (e) { window.alert(e.message); }
+            list();
+          });
+          actions.append(b);
+        }
+        li.append(what, actions);
+        return li;
+      }));
+    }
+    list();
+    return { render, list };
+  })();
 
   // --- inputs --------------------------------------------------------------------------------
   ui.speedValue.textContent = Number(ui.speed.value).toFixed(2);
@@ -254,5 +397,5 @@
   document.addEventListener("visibilitychange", () => { if (document.hidden) { input.keys.clear(); input.joystick = null; sendStop(); } });
   window.addEventListener("pagehide", sendStop);
   window.addEventListener("beforeunload", sendStop);
-  window.teleop = { cfg, state, input, video };
+  window.teleop = { cfg, state, input, video, record };
 })();
