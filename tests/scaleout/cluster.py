@@ -33,22 +33,29 @@ UPSTREAM = """\
         server 127.0.0.1:{a} max_fails=1 fail_timeout=10s;
         server 127.0.0.1:{b} max_fails=1 fail_timeout=10s;
     }}
+    upstream dashboard_primary {{
+        server 127.0.0.1:{a};
+    }}
     server {{
         listen 127.0.0.1:{port};
         client_max_body_size 2m;
+        proxy_http_version 1.1;
+        proxy_set_header Upgrade $http_upgrade;
+        proxy_set_header Connection $connection_upgrade;
+        proxy_set_header Host $http_host;
+        proxy_set_header X-Forwarded-For $proxy_add_x_forwarded_for;
+        proxy_set_header X-Forwarded-Proto $scheme;
+        proxy_read_timeout 1h;
+        proxy_buffering off;
+        proxy_next_upstream error timeout;
+        add_header Set-Cookie $dashboard_node_cookie always;
+        add_header X-Upstream $upstream_addr always;  # the tests' view of where nginx sent it
         location / {{
             proxy_pass http://dashboards;
-            proxy_http_version 1.1;
-            proxy_set_header Upgrade $http_upgrade;
-            proxy_set_header Connection $connection_upgrade;
-            proxy_set_header Host $http_host;
-            proxy_set_header X-Forwarded-For $proxy_add_x_forwarded_for;
-            proxy_set_header X-Forwarded-Proto $scheme;
-            proxy_read_timeout 1h;
-            proxy_buffering off;
-            proxy_next_upstream error timeout;
-            add_header Set-Cookie $dashboard_node_cookie always;
-            add_header X-Upstream $upstream_addr always;  # the tests' view of where nginx sent it
+        }}
+        # the packages that run things on their machine live in the primary process only
+        location ~ ^/(api/|embed/)?(autolab|ide)(/|$) {{
+            proxy_pass http://dashboard_primary;
         }}
     }}
 """
@@ -94,8 +101,13 @@ class Cluster:
         return resp.json()
 
 
-def settings_toml(database_url: str, redis: Redis, agent: AgentProcess, secret_key: str) -> str:
+PRIMARY_ONLY = ["autolab", "ide"]  # their job runner and services run in the primary process (A)
+
+
+def settings_toml(database_url: str, redis: Redis, agent: AgentProcess, secret_key: str, primary: bool) -> str:
+    disabled = [] if primary else PRIMARY_ONLY
     return f"""\
+disabled_packages = {disabled!r}
 database_url = "{database_url}"
 message_queue = "{redis.url(0)}"
 rate_limit_storage = "{redis.url(1)}"

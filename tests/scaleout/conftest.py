@@ -32,12 +32,13 @@ def cluster(tmp_path_factory):
         started.append(redis)
         agent = AgentProcess(root / "agent", robot=ROBOT)
         started.append(agent)
-        settings = settings_toml(postgres.create_database("dashboard"), redis, agent, secrets.token_hex(32))
+        database_url, secret_key = postgres.create_database("dashboard"), secrets.token_hex(32)
         folders = []
-        for name in ("a", "b"):
+        for name in ("a", "b"):  # A is the primary
             folder = root / name
             shutil.copytree(RELAY, folder / "packages" / "relay")
-            (folder / "settings.toml").write_text(settings)
+            (folder / "settings.toml").write_text(
+                settings_toml(database_url, redis, agent, secret_key, primary=name == "a"))
             folders.append(folder)
         # both start at once, on an empty database: its schema must be created once
         with ThreadPoolExecutor(2) as pool:

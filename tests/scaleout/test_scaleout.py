@@ -44,6 +44,18 @@ def test_nginx_sticks_a_browser_to_one_process_by_its_cookie(cluster):
     assert seen == {f"127.0.0.1:{cluster.a.port}", f"127.0.0.1:{cluster.b.port}"}
 
 
+def test_the_primary_s_packages_are_reached_from_every_browser(cluster):
+    """Autolab and the IDE run in the primary process only (A); nginx sends their paths there,
+    from a browser stuck to B too."""
+    auth = {"Authorization": f"Bearer {cluster.tokens['viewer']}"}
+    stuck_to_b = {"dashboard_node": cluster.route_to(cluster.b)}
+    resp = requests.get(cluster.url + "/api/autolab/jobs", cookies=stuck_to_b, headers=auth, timeout=10)
+    assert resp.status_code == 200 and resp.headers["X-Upstream"] == f"127.0.0.1:{cluster.a.port}"
+    assert requests.get(cluster.b.url + "/api/autolab/jobs", headers=auth, timeout=10).status_code == 404
+    assert requests.get(cluster.url + "/api/robots", cookies=stuck_to_b, headers=auth,
+                        timeout=10).headers["X-Upstream"] == f"127.0.0.1:{cluster.b.port}"
+
+
 def test_an_event_emitted_in_b_reaches_a_viewer_connected_to_a(cluster):
     viewer = cluster.sio("viewer", "/relay", via=cluster.a)
     shouter = cluster.sio("op2", "/relay", via=cluster.b)
