@@ -10,18 +10,21 @@ import re
 import secrets
 import shutil
 import socket
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .bridge import SocketBridge
 from .runners import RunnerUnavailable
-from .runners.docker import INSTANCE_DIR, WORKSPACE
+from .runners.docker import INSTANCE_DIR, SOCKET_DIR, WORKSPACE
 from .services import ServiceSpec, locate, missing
 
 STARTING, READY, FAILED = "starting", "ready", "failed"
 REAP_INTERVAL_S = 2.0
+SOCKET_NAME = "service.sock"
 
 
 class StartRefused(Exception):
@@ -51,6 +54,8 @@ class Instance:
     last_activity: float = field(default_factory=time.monotonic)
     connections: int = 0  # open proxied WebSockets keep an instance busy
     handle: Any = None  # what the runner needs to stop it
+    socket_dir: Path | None = None  # listen = "unix": the folder of the service's socket (short: a path limit)
+    bridge: SocketBridge | None = None  # listen = "unix": 127.0.0.1:port -> the socket
 
     @property
     def key(self) -> tuple[str, str | None]:
@@ -163,16 +168,23 @@ class Manager:
         workspace.mkdir(parents=True, exist_ok=True)
         instance_dir = self.data_dir / "instances" / instance_id
         instance_dir.mkdir(parents=True, exist_ok=True)
-        return Instance(id=instance_id, service=spec.id, owner=owner, runner=runner,
-                        workspace=workspace, instance_dir=instance_dir, port=free_port(),
-                        ports={name: free_port() for name in spec.ports},
-                        display=free_display() if spec.display else None, package_dir=spec.package_dir)
+        instance = Instance(id=instance_id, service=spec.id, owner=owner, runner=runner,
+                            workspace=workspace, instance_dir=instance_dir, port=free_port(),
+                            ports={name: free_port() for name in spec.ports},
+                            display=free_display() if spec.display else None, package_dir=spec.package_dir)
+        if spec.listen == "unix":
+            # a socket path has at most 108 bytes: its own short private folder (mode 0700)
+            instance.socket_dir = Path(tempfile.mkdtemp(prefix=f"rd-ide-{instance_id}-"))
+            instance.bridge = SocketBridge(instance.port, instance.socket_dir / SOCKET_NAME, instance_id)
+        return instance
 
     def _context(self, spec: ServiceSpec, instance: Instance, base_path: str = "") -> dict:
         inside = instance.runner == "docker"
         programs = {r.program: (r.program if inside else locate(r.program, self.settings.programs) or r.program)
                     for r in spec.requires}
+        socket_dir = SOCKET_DIR if inside else str(instance.socket_dir)
         return {"port": instance.port, "ports": instance.ports, "display": instance.display,
+                "socket": f"{socket_dir}/{SOCKET_NAME}" if instance.socket_dir else "",
                 "workspace": WORKSPACE if inside else str(instance.workspace),
                 "instance_dir": INSTANCE_DIR if inside else str(instance.instance_dir),
                 "package_dir": spec.package_dir, "bin": programs, "base_path": base_path or f"/ide/{spec.id}/"}
@@ -248,7 +260,11 @@ class Manager:
                 del self._instances[instance.key]
         if not stopped:
             self.runners[instance.runner].stop(instance)
+        if instance.bridge is not None:
+            instance.bridge.close()
         shutil.rmtree(instance.instance_dir, ignore_errors=True)
+        if instance.socket_dir is not None:
+            shutil.rmtree(instance.socket_dir, ignore_errors=True)
 
     def logs(self, instance: Instance, tail: int = 200) -> str:
         return self.runners[instance.runner].logs(instance, tail)

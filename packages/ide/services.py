@@ -3,7 +3,8 @@
 Services are data, not code: ``ide-services.toml`` files in this package and in any other
 active package (a course package can add Jupyter or a simulator GUI). Each process argument is
 a template filled per instance: ``{port}`` (the proxied port), ``{ports[name]}`` (extra
-loopback ports), ``{display}``, ``{workspace}``, ``{instance_dir}``, ``{package_dir}`` (the declaring
+loopback ports), ``{socket}`` (the Unix socket to listen on, for ``listen = "unix"``),
+``{display}``, ``{workspace}``, ``{instance_dir}``, ``{package_dir}`` (the declaring
 package's folder), ``{base_path}`` (the proxy prefix, for services that must know it), and
 ``{bin[name]}`` (a required program)."""
 
@@ -63,6 +64,9 @@ class ServiceSpec(_Strict):
     processes: list[Process] = Field(min_length=1)
     start_timeout_s: float = Field(60, gt=0, le=600)
     docker: bool = Field(True, description="Can run inside the configured Docker image")
+    listen: Literal["tcp", "unix"] = Field(
+        "tcp", description="tcp: the service listens on 127.0.0.1:{port} (its container shares the host's network); "
+        "unix: on the Unix socket {socket}, and its container has no network at all (per-learner isolation)")
     package_dir: str = Field("", exclude=True, description="Set by the loader: the declaring package's folder")
 
     @model_validator(mode="after")

@@ -1,6 +1,9 @@
-"""Docker: one container per instance, through the Docker SDK. Host network (the service binds
-127.0.0.1 on its allocated port, so nothing is exposed), the workspace as a volume, resource
-limits, and labels that let a restarted dashboard find the containers it owns."""
+"""Docker: one container per instance, through the Docker SDK. A service that listens on a Unix
+socket (``listen = "unix"``) gets no network at all (its socket's folder is mounted, and the
+dashboard reaches it through a bridge): one learner's container cannot reach another's, nor the
+dashboard. Other services share the host's network (they bind 127.0.0.1 on their allocated
+port, so nothing is exposed). The owner's workspace only as a volume, resource limits, and
+labels that let a restarted dashboard find the containers it owns."""
 
 from __future__ import annotations
 
@@ -13,6 +16,7 @@ RETRY_S = 10.0  # after a failed connection, answer from memory for this long
 LABEL = "org.robot-dashboard"
 WORKSPACE = "/workspace"
 INSTANCE_DIR = "/instance"
+SOCKET_DIR = "/run/rd-service"
 
 
 class DockerRunner:
@@ -72,6 +76,8 @@ class DockerRunner:
         self.check_image()
         volumes = {str(instance.workspace): {"bind": WORKSPACE, "mode": "rw"},
                    str(instance.instance_dir): {"bind": INSTANCE_DIR, "mode": "rw"}}
+        if instance.socket_dir is not None:
+            volumes[str(instance.socket_dir)] = {"bind": SOCKET_DIR, "mode": "rw"}
         if instance.package_dir:  # the declaring package's files, at the same path
             volumes[instance.package_dir] = {"bind": instance.package_dir, "mode": "ro"}
         for mount in self.settings.docker_mounts:
@@ -80,7 +86,8 @@ class DockerRunner:
             volumes[host] = {"bind": target or host, "mode": mode or "ro"}
         instance.handle = self.client.containers.run(
             self.settings.docker_image, argv, detach=True, name=f"rd-{self.install_id}-{instance.id}",
-            labels=self._labels(instance), network_mode="host", environment=env, volumes=volumes,
+            labels=self._labels(instance),
+            network_mode="none" if instance.socket_dir is not None else "host", environment=env, volumes=volumes,
             working_dir=WORKSPACE, mem_limit=f"{self.settings.docker_memory_mb}m",
             nano_cpus=int(self.settings.docker_cpus * 1e9), pids_limit=self.settings.docker_pids,
             user=self.settings.docker_user or None)
