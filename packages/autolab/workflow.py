@@ -26,9 +26,6 @@ from .recording import EpisodeRecording, finish_episode
 log = logging.getLogger("dashboard.pkg.autolab")
 TICK_S = 0.05
 MOVED_M = 0.02
-# The robot's AIDO endpoint closes an ended session's pipes a moment after its agent is gone;
-# an agent that attaches before then reads that session's leftovers and rejects them.
-AIDO_SETTLE_S = 1.0
 LIGHTS_WAIT_S = 5.0  # how long the environment check waits for a first light level
 
 
@@ -56,7 +53,6 @@ class Runner:
         self.jobs, self.lab, self._settings, self.lab_config = jobs, lab, settings, lab_config
         self.data_dir = data_dir
         self.confirmations: dict[int, threading.Event] = {}
-        self.agent_stopped_at: dict[str, float] = {}  # robot -> when its last agent ended (monotonic)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -235,8 +231,6 @@ class Runner:
         started: dict[str, agent_runner.Running] = {}
         outcome = EpisodeOutcome("aborted", None, "aborted")
         lights_at_start = {link.name: self.lab.lights(link) for link in assignment.values()}
-        last_stop = max((self.agent_stopped_at.get(assignment[s.id].name, 0.0) for s in active), default=0.0)
-        time.sleep(max(0.0, last_stop + AIDO_SETTLE_S - time.monotonic()))
         # opening the recording takes a moment (rerun's file sink): before the episode's clock
         # starts, so that the poses from t0 on are all recorded (a late start read as a gap)
         recording = EpisodeRecording(folder, list(assignment.values()), time.time(), job_id, index)
@@ -254,8 +248,7 @@ class Runner:
                     started[name] = launch(name)
                 self.jobs.step(job_id, "start", "ok", f"agent {spec.name} started on "
                                f"{', '.join(started)}", episode=index)
-                outcome = self.watch(job_id, index, experiment, assignment, started, recorder, t0, lights_at_start,
-                                     launch)
+                outcome = self.watch(job_id, index, experiment, assignment, started, recorder, t0, lights_at_start)
                 ended_at = time.time() - t0
         except (JobEnds, HostError, AgentUnusable) as exc:
             state = exc.state if isinstance(exc, JobEnds) else HOST_ERROR if isinstance(exc, HostError) else ERROR
@@ -265,7 +258,6 @@ class Runner:
         finally:
             for name, running in started.items():
                 running.stop()
-                self.agent_stopped_at[name] = time.monotonic()
             for link in assignment.values():
                 self.lab.stop(link)
             self._keep(folder, started, assignment, t0, recorder, experiment)
@@ -307,19 +299,17 @@ class Runner:
         self.jobs.step(job_id, "init", "ok", "placement confirmed by the operator", episode=index)
 
     def watch(self, job_id: int, index: int, experiment: Experiment, assignment: dict, started: dict,
-              recorder: Recorder, t0: float, lights_at_start: dict, restart) -> EpisodeOutcome:
+              recorder: Recorder, t0: float, lights_at_start: dict) -> EpisodeOutcome:
         spoken: set[str] = set()
-        outcome = self._watch(job_id, index, experiment, assignment, started, recorder, t0, lights_at_start, spoken,
-                              restart)
+        outcome = self._watch(job_id, index, experiment, assignment, started, recorder, t0, lights_at_start, spoken)
         silent = sorted(set(started) - spoken)
         if silent and outcome.state == "completed":  # an agent that never answered did not take part
             raise JobEnds(TIMEOUT, f"the agent on {', '.join(silent)} sent no commands in {time.time() - t0:.0f} s")
         return outcome
 
     def _watch(self, job_id: int, index: int, experiment: Experiment, assignment: dict, started: dict,
-               recorder: Recorder, t0: float, lights_at_start: dict, spoken: set[str], restart) -> EpisodeOutcome:
+               recorder: Recorder, t0: float, lights_at_start: dict, spoken: set[str]) -> EpisodeOutcome:
         s = self.settings
-        restarted: set[str] = set()
         lab_map = self.lab.map()
         active = [assignment[slot.id] for slot in experiment.robots if slot.role is Role.active]
         links = list(assignment.values())
@@ -333,16 +323,6 @@ class Runner:
                 return EpisodeOutcome("aborted", "aborted", "aborted by the operator")
             for name, running in list(started.items()):
                 code = running.exit_code()
-                if code is not None and name not in spoken and name not in restarted:
-                    # it never reached its first command: the robot's endpoint may have handed it
-                    # an ended session's leftovers (see AIDO_SETTLE_S); one fresh start
-                    restarted.add(name)
-                    self.agent_stopped_at[name] = time.monotonic()
-                    self.jobs.step(job_id, "start", "retried", f"the agent on {name} exited with code {code} "
-                                   "before its first command; started again", episode=index)
-                    time.sleep(AIDO_SETTLE_S)
-                    started[name] = restart(name)
-                    continue
                 if code is not None:
                     tail = running.log_text()[-1500:]
                     raise JobEnds(FAILED, f"the agent on {name} exited with code {code} after {t:.1f} s"

@@ -24,7 +24,7 @@ def test_a_job_interrupted_by_sigkill_is_a_host_error_and_keeps_its_episodes(sim
             console.job(job["id"])
         agents = [p for p in psutil.Process(console.server.proc.pid).children(recursive=True)]
         assert agents, "the agent runs as the dashboard's child"
-        os.kill(console.server.proc.pid, signal.SIGKILL)
+        os.killpg(console.server.proc.pid, signal.SIGKILL)  # gunicorn's arbiter and its worker at once
         console.server.proc.wait(timeout=10)
         # the agent dies with the dashboard, and the robot stops
         assert wait_for(lambda: not any(p.is_running() and p.status() != psutil.STATUS_ZOMBIE for p in agents), 5)
