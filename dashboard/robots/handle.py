@@ -27,7 +27,9 @@ class Robot(Protocol):
         """Keep ``stream`` coming; with ``callback``, call it (on the stream thread) with its
         newest value, or with ``every`` value in order (poses that make a trajectory)."""
 
-    def unsubscribe(self, stream: str, callback: Callable[[Data], None] | None = None) -> None: ...
+    def unsubscribe(self, stream: str, callback: Callable[[Data], None] | None = None) -> None:
+        """End one ``subscribe``: the one with ``callback``, or without it the plain one. The
+        stream keeps coming while a callback, a plain subscriber or a ``wanted`` reader needs it."""
 
     def wanted(self, stream: str, wait_s: float = 0.5) -> Data | None:
         """The newest value of a stream that flows only while someone reads it (telemetry)."""
