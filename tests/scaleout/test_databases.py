@@ -222,3 +222,30 @@ def test_postgres_write_transactions_are_serialized(postgres):
     with db.read() as conn:
         assert conn.execute(text("SELECT n FROM counter")).scalar_one() == 100  # no lost update
     db.dispose()
+
+
+BUNDLED = sorted(p.name for p in (ROOT / "packages").iterdir() if (p / "package.toml").exists())
+
+
+@pytest.fixture(scope="module")
+def full_app_on_postgres(postgres, tmp_path_factory):
+    """A dashboard with every bundled package on an empty PostgreSQL database."""
+    from dashboard.app import create_app
+    from dashboard.config import load_config
+
+    app = create_app(load_config(tmp_path_factory.mktemp("full"),
+                                 database_url=postgres.create_database(f"t{next(_names)}")))
+    st = app.extensions["robot_dashboard"]
+    yield st
+    st.registry.shutdown()
+    st.db.dispose()
+
+
+@pytest.mark.parametrize("package", [
+    pytest.param(p, marks=pytest.mark.xfail(strict=True, reason=(
+        "packages/lti/store.py is SQLite-only: AUTOINCREMENT, a column named user (reserved in "
+        "PostgreSQL), REAL times, lastrowid; its owner is told (issue 18 point 3)"))) if p == "lti" else p
+    for p in BUNDLED])
+def test_every_bundled_package_migrates_and_starts_on_postgresql(full_app_on_postgres, package):
+    pkg = full_app_on_postgres.registry.packages[package]
+    assert pkg.state == "active", pkg.describe()
