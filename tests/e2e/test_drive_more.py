@@ -214,3 +214,27 @@ def test_take_control_is_not_undone_by_a_state_read_before_it(stack, new_page):
         w.page.wait_for_timeout(50)
         assert w.page.locator("#lease-text").inner_text() == "You are driving.", ("an older state undid Take control", stale["lease"], [m[:200] for m in seen if "state" in m[:30]][-6:])
     assert w.errors == []
+
+
+def test_the_fullscreen_button_draws_an_svg_icon_not_a_glyph(stack, new_page):
+    """Issue 16 point 14: the glyph rendered as an empty box on phones without it."""
+    w = new_page(**PHONE)
+    ui_login(w.page, stack, "val")
+    w.page.goto(f"{stack.url}/camera/live")
+    button = w.page.locator(f'section[data-camera="{ROBOT}/front"] .camera-fullscreen')
+    icon = button.locator(".icon-fullscreen")
+    expect(icon).to_be_visible(timeout=10_000)
+    assert button.inner_text().strip() == ""  # no text glyph left
+    box = icon.bounding_box()
+    assert box["width"] >= 16 and box["height"] >= 16
+    mask = icon.evaluate("el => getComputedStyle(el).webkitMaskImage || getComputedStyle(el).maskImage")
+    assert "fullscreen.svg" in mask, mask
+    svg = requests.get(mask.split('"')[1], timeout=5, cookies={c["name"]: c["value"] for c in w.context.cookies()})
+    assert svg.status_code == 200 and svg.headers["Content-Type"].startswith("image/svg+xml") and b"<path" in svg.content
+    # the icon is painted (not transparent): some pixels of the button differ from its background
+    import cv2
+    import numpy as np
+
+    pixels = cv2.imdecode(np.frombuffer(icon.screenshot(), np.uint8), cv2.IMREAD_GRAYSCALE)
+    assert int(pixels.max()) - int(pixels.min()) > 80, "the icon's box is blank"
+    assert w.errors == []

@@ -14,7 +14,7 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 import pytest
-from helpers import ROOT
+from helpers import ROOT, wait_for
 
 sys.path.insert(0, str(ROOT / "packages"))
 from teleop import recording  # noqa: E402  (a package module, for its logic)
@@ -130,3 +130,31 @@ def test_led_colours_are_checked_strictly():
                 {"center": [1, 0, 0]}):
         with pytest.raises(Invalid):
             led_colours(bad)
+
+
+def test_a_recording_stops_when_the_robot_goes_offline(robot_app, agent):
+    """Through the Socket.IO and REST layers against a real simulated agent, which then stops."""
+    socketio = robot_app.extensions["robot_dashboard"].socketio
+    op = socketio.test_client(robot_app, namespace="/teleop", auth={"token": robot_app.tokens["operator"]})
+    viewer = socketio.test_client(robot_app, namespace="/teleop", auth={"token": robot_app.tokens["viewer"]})
+    call = lambda c, event: c.emit(event, {"robot": "testbot"}, namespace="/teleop", callback=True)  # noqa: E731
+    assert call(op, "join")["ok"] and call(op, "acquire")["ok"]
+    assert call(viewer, "record_start")["error"]["code"] == "forbidden"  # needs teleop.drive
+    started = call(op, "record_start")
+    assert started["ok"] and started["recording"]["user"] == "operator", started
+    assert call(op, "record_start")["error"]["code"] == "recording"  # one at a time
+    http = robot_app.test_client()
+    headers = {"Authorization": f"Bearer {robot_app.tokens['operator']}"}
+    url = "/api/teleop/testbot/recordings"
+    assert wait_for(lambda: http.get(url, headers=headers).get_json()[0]["frames"] > 5, 5)
+    agent.stop()
+    assert wait_for(lambda: not http.get(url, headers=headers).get_json()[0]["recording"], 5)
+    [listed] = http.get(url, headers=headers).get_json()
+    assert listed["stopped_because"] == "the robot went offline", listed
+    assert http.get(listed["urls"]["file"], headers=headers).status_code == 200
+    assert http.get(listed["urls"]["file"]).status_code in (401, 403)  # anonymous
+    assert http.delete(listed["urls"]["delete"], headers={"Authorization": f"Bearer {robot_app.tokens['viewer']}"}
+                       ).status_code == 403
+    assert http.delete(listed["urls"]["delete"], headers=headers).status_code == 204
+    assert http.get(url, headers=headers).get_json() == []
+    assert http.get("/api/teleop/testbot/recordings/..%2F..%2Fx.rrd", headers=headers).status_code == 404
