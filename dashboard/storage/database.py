@@ -24,6 +24,7 @@ from sqlalchemy.engine import make_url
 WRITE_LOCK_KEY = 0x7264_6173_6862  # "rdashb"
 LOCK_TIMEOUT = "5s"  # as SQLite's busy_timeout: a writer waits this long for another, then fails
 SUPPORTED_BACKENDS = ("sqlite", "postgresql")
+_TAKE_WRITE_LOCK = text("SELECT set_config('lock_timeout', :timeout, true), pg_advisory_xact_lock(:key)")
 
 
 class Database:
@@ -57,9 +58,8 @@ class Database:
     def transaction(self) -> Iterator[Connection]:
         """One atomic unit of work: committed on success, rolled back on any exception."""
         with self.engine.begin() as conn:
-            if not self.is_sqlite:
-                conn.execute(text(f"SET LOCAL lock_timeout = '{LOCK_TIMEOUT}'"))
-                conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": WRITE_LOCK_KEY})
+            if not self.is_sqlite:  # one round trip: the lock's timeout (this transaction only), the lock
+                conn.execute(_TAKE_WRITE_LOCK, {"timeout": LOCK_TIMEOUT, "key": WRITE_LOCK_KEY})
             yield conn
 
     @contextmanager
@@ -68,10 +68,9 @@ class Database:
         mode readers run alongside the writer; on PostgreSQL a READ ONLY transaction). For the
         hot paths: every event re-checks its principal."""
         with self.engine.connect() as conn:
-            conn.execution_options(rd_read_only=True)
+            # PostgreSQL: BEGIN READ ONLY (psycopg's read_only, reset when the pool takes it back)
+            conn.execution_options(rd_read_only=True, **({} if self.is_sqlite else {"postgresql_readonly": True}))
             with conn.begin():
-                if not self.is_sqlite:
-                    conn.execute(text("SET TRANSACTION READ ONLY"))
                 yield conn
 
     def change_marker(self) -> int | None:

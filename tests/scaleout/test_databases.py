@@ -249,3 +249,37 @@ def full_app_on_postgres(postgres, tmp_path_factory):
 def test_every_bundled_package_migrates_and_starts_on_postgresql(full_app_on_postgres, package):
     pkg = full_app_on_postgres.registry.packages[package]
     assert pkg.state == "active", pkg.describe()
+
+
+def test_postgres_reads_are_read_only_and_writes_wait_at_most_the_lock_timeout(postgres):
+    from sqlalchemy.exc import DBAPIError, OperationalError
+
+    db = Database(postgres.create_database(f"t{next(_names)}"))
+    with db.transaction() as conn:
+        conn.execute(text("CREATE TABLE t (n INTEGER)"))
+    with pytest.raises(DBAPIError, match="read-only transaction"):
+        with db.read() as conn:
+            conn.execute(text("INSERT INTO t VALUES (1)"))
+    with db.transaction() as conn:  # the connection went back to the pool writable
+        conn.execute(text("INSERT INTO t VALUES (1)"))
+    held, release = threading.Event(), threading.Event()
+
+    def hold():
+        with db.transaction():
+            held.set()
+            release.wait(20)
+
+    holder = threading.Thread(target=hold)
+    holder.start()
+    assert held.wait(10)
+    started = time.monotonic()
+    try:
+        with pytest.raises(OperationalError, match="lock timeout"):
+            with db.transaction():
+                pass
+        waited = time.monotonic() - started
+    finally:
+        release.set()
+        holder.join(20)
+    assert 4 < waited < 15  # 5 s, like SQLite's busy_timeout
+    db.dispose()
