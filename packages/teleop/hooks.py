@@ -352,9 +352,8 @@ class TeleopNamespace(PackageNamespace):
     def on_join(self, robot, data):
         self.watchers.setdefault(robot, set()).add(request.sid)
         # the state comes pushed from now on; the loop's thread runs in this app's context (a
-        # thread of its own has none: the proxy's object is what it needs, Flask's documented way)
-        app = current_app._get_current_object()
-        self.loop.ensure(app.app_context)
+        # thread of its own has none): the app's own bound app_context, taken through the proxy
+        self.loop.ensure(current_app.app_context)
         return {"ok": True, "state": self.teleop.state(robot, request.sid)}
 
     @require("teleop.view")

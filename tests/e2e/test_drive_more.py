@@ -206,13 +206,15 @@ def test_take_control_is_not_undone_by_a_state_read_before_it(stack, new_page):
                  if m.startswith("42/teleop,") and '"state"' in m[:40])[1]
     assert stale["lease"]["holder"] is None and stale["lease"]["yours"] is False
     take_control(w.page)
-    teleop_ws = [ws for ws in sockets if any(m.startswith("40/teleop") for m in seen)]
-    assert teleop_ws
-    for ws in teleop_ws:  # the old news arrives now (engine.io message, socket.io event on /teleop)
+    # every text the lease line shows from now on (sampling could miss a 200 ms flicker)
+    w.page.evaluate("""() => { window.leaseTexts = [];
+        new MutationObserver(() => window.leaseTexts.push(document.getElementById("lease-text").textContent))
+          .observe(document.getElementById("lease-text"), { childList: true, characterData: true, subtree: true }); }""")
+    for ws in sockets:  # the old news arrives now (engine.io message, socket.io event on /teleop)
         ws.send("42/teleop," + json.dumps(["state", stale]))
-    for _ in range(20):
-        w.page.wait_for_timeout(50)
-        assert w.page.locator("#lease-text").inner_text() == "You are driving.", ("an older state undid Take control", stale["lease"], [m[:200] for m in seen if "state" in m[:30]][-6:])
+    w.page.wait_for_timeout(1500)
+    texts = w.page.evaluate("() => window.leaseTexts")
+    assert texts and set(texts) == {"You are driving."}, ("an older state undid Take control", texts, stale["lease"])
     assert w.errors == []
 
 
