@@ -71,6 +71,23 @@ def test_an_event_emitted_in_b_reaches_a_viewer_connected_to_a(cluster):
     assert viewer.transport() == "websocket"  # polling, then the upgrade, both through nginx to A
 
 
+def test_a_drive_page_on_a_sees_a_driver_who_took_control_via_b(cluster):
+    viewer = cluster.sio("viewer", "/teleop", via=cluster.a)
+    states = []
+    viewer.on("state", states.append, namespace="/teleop")
+    assert call(viewer, "join", {"robot": ROBOT})["state"]["lease"]["holder"] is None
+    driver = cluster.sio("op2", "/teleop", via=cluster.b)
+    assert call(driver, "acquire", {"robot": ROBOT})["ok"]
+    try:
+        assert wait_for(lambda: any(s["lease"]["holder"] == "op2" for s in list(states)), 10), \
+            "the page on A never showed B's driver"
+        seen = next(s for s in states if s["lease"]["holder"] == "op2")
+        assert seen["lease"]["yours"] is False and seen["robot"] == ROBOT
+    finally:
+        assert call(driver, "release", {"robot": ROBOT})["ok"]
+    assert wait_for(lambda: states[-1]["lease"]["holder"] is None, 10)
+
+
 def test_a_lease_taken_via_a_blocks_a_driver_on_b(cluster):
     driver = cluster.sio("op1", "/teleop", via=cluster.a)
     other = cluster.sio("op2", "/teleop", via=cluster.b)
