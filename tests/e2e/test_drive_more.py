@@ -6,6 +6,7 @@ import json
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -240,3 +241,26 @@ def test_the_fullscreen_button_draws_an_svg_icon_not_a_glyph(stack, new_page):
     pixels = cv2.imdecode(np.frombuffer(icon.screenshot(), np.uint8), cv2.IMREAD_GRAYSCALE)
     assert int(pixels.max()) - int(pixels.min()) > 80, "the icon's box is blank"
     assert w.errors == []
+
+
+def test_a_drive_recording_opens_in_the_rerun_viewer_through_the_dashboard(stack, new_page):
+    w = open_drive(new_page, stack, "ada", viewport={"width": 1280, "height": 900})
+    page = w.page
+    take_control(page)
+    page.click("#record")
+    expect(page.locator("#record")).to_have_attribute("data-recording", "true", timeout=5000)
+    page.wait_for_timeout(1000)
+    page.click("#record")
+    viewer = page.locator("#recordings li.recording .recording-viewer").first
+    expect(viewer).to_be_visible(timeout=5000)
+    href = viewer.get_attribute("href")
+    assert href.startswith("/autolab/viewer/?url=")  # the Autolab's viewer mount, linked by url_for
+    fetched = []
+    page.on("requestfinished", lambda r: fetched.append(r.url))
+    page.goto(f"{stack.url}{href}")
+    expect(page.locator("canvas")).to_have_count(1, timeout=30_000)
+    deadline = time.time() + 30
+    while not any("/api/teleop/" in u and u.endswith(".rrd") for u in fetched):  # loaded from the dashboard
+        assert time.time() < deadline, fetched
+        page.wait_for_timeout(200)
+    assert all(u.startswith(stack.url) or not u.startswith("http://127.0.0.1") for u in fetched)
