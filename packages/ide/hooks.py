@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import secrets
+import urllib.parse
 from typing import Literal
 
-from flask import Blueprint, abort, url_for
+from flask import Blueprint, abort, redirect, request, url_for
 from pydantic import BaseModel, Field
 
 from dashboard.api import ApiBlueprint, ApiError, allow_framing_from, audit, check, current_principal, hookimpl, \
@@ -154,6 +155,24 @@ def _service_examples() -> list:
     return [({"service": s.id, "subpath": ""}, s.permission) for s in manager().specs.values()]
 
 
+# The core reads a credential from this cookie too (dashboard/auth/identity.py, bearer_credential);
+# dashboard.api has no public way yet to let a tab's credential reach a mount's subresources.
+# tests/lti/test_lti_course_browser.py opens code-server this way and fails if the name changes.
+CREDENTIAL_COOKIE = "rd_embed"
+
+
+def _credential_handoff(service: str):
+    """A link that carries a tab credential (``?grant=``, an LTI learner's, who has no session):
+    the credential goes into an HttpOnly cookie of this service's path only (Partitioned and
+    SameSite=None, so it also works in a course's frame), and the browser comes back without it
+    in the URL, so the service never sees it (the proxy never forwards the cookie either)."""
+    query = urllib.parse.urlencode([(k, v) for k, v in request.args.items(multi=True) if k != "grant"])
+    resp = redirect(request.script_root + request.path + (f"?{query}" if query else ""), code=303)
+    resp.set_cookie(CREDENTIAL_COOKIE, request.args["grant"], path=_proxy_prefix(service), secure=True,
+                    httponly=True, samesite="None", partitioned=True)
+    return resp
+
+
 def create_mount(service_ids: list[str]) -> Blueprint:
     bp = Blueprint("ide_mount", __name__)
     methods = ["GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"]
@@ -176,6 +195,8 @@ def create_mount(service_ids: list[str]) -> Blueprint:
             state = inst.state if inst else "stopped"
             abort(503, f"{spec.title} is {state}; start it from the IDE page")
         inst.touch()
+        if request.method == "GET" and "grant" in request.args and current_principal.kind == "token":
+            return _credential_handoff(service)
         if proxy.is_websocket():
             same_origin_only()
             principal = current_principal._get_current_object()

@@ -163,7 +163,10 @@ class Manager:
     def _new_instance(self, spec: ServiceSpec, key, runner: str) -> Instance:
         owner = key[1]
         instance_id = f"{spec.id}-{secrets.token_hex(4)}"
-        workspace = Path(self.settings.workspace_root or self.data_dir / "workspaces").expanduser()
+        if spec.workspaces == "package":  # package data folders are <data_dir>/package-data/<id>/ (docs/packages.md)
+            workspace = self.data_dir.parent / spec.package_id / "workspaces"
+        else:
+            workspace = Path(self.settings.workspace_root or self.data_dir / "workspaces").expanduser()
         workspace = workspace / (safe_name(owner) if owner else "shared")
         workspace.mkdir(parents=True, exist_ok=True)
         instance_dir = self.data_dir / "instances" / instance_id

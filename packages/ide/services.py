@@ -67,7 +67,12 @@ class ServiceSpec(_Strict):
     listen: Literal["tcp", "unix"] = Field(
         "tcp", description="tcp: the service listens on 127.0.0.1:{port} (its container shares the host's network); "
         "unix: on the Unix socket {socket}, and its container has no network at all (per-learner isolation)")
+    workspaces: Literal["ide", "package"] = Field(
+        "ide", description="ide: users' workspaces in the IDE's workspace_root; package: in the declaring package's "
+        "data folder (<data_dir>/package-data/<package>/workspaces/<user>), so that package can use the files "
+        "(a course package runs an exercise's check there)")
     package_dir: str = Field("", exclude=True, description="Set by the loader: the declaring package's folder")
+    package_id: str = Field("", exclude=True, description="Set by the loader: the declaring package's id")
 
     @model_validator(mode="after")
     def _ports_known(self):
@@ -112,7 +117,7 @@ def discover(folders: list[tuple[str, Path]], log) -> dict[str, ServiceSpec]:
             if spec.id in found:
                 log.error("package %s declares IDE service %r again; keeping the first", pkg_id, spec.id)
                 continue
-            found[spec.id] = spec.model_copy(update={"package_dir": str(folder)})
+            found[spec.id] = spec.model_copy(update={"package_dir": str(folder), "package_id": pkg_id})
     return found
 
 

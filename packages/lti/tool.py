@@ -38,7 +38,7 @@ class Tool:
         self.key = ToolKey.load_or_create(data_dir)
         self.jwks = launch.JwksCache()
         self.exercise_dirs = (bundled_exercises, data_dir / "exercises")
-        self.work_dir = data_dir / "work"
+        self.workspaces = data_dir / "workspaces"  # also the IDE's for this package's service (ide-services.toml)
 
     # -- platforms ------------------------------------------------------------------------------
     def check_learner_role(self, role: str) -> str:
@@ -144,8 +144,10 @@ class Tool:
             raise NotFound(f"no exercise {exercise_id!r}")
         return found
 
-    def learner_folder(self, user: str, exercise_id: str) -> Path:
-        return self.work_dir / user / exercise_id
+    def learner_folder(self, user: str) -> Path:
+        """The exercise folder of a learner account (one account per exercise): where the code
+        editor opens and the check runs."""
+        return self.workspaces / user
 
     # -- grades ---------------------------------------------------------------------------------
     def run_check(self, by, launch_id: str) -> dict:
@@ -155,7 +157,7 @@ class Tool:
         exercise = self.exercise(found["exercise"])
         if exercise.check is None:
             raise Invalid(f"exercise {exercise.id!r} has no check to run", code="no_check")
-        result = checks.run(exercise, self.learner_folder(found["user"], exercise.id))
+        result = checks.run(exercise, self.learner_folder(found["user"]))
         grade_error = None
         try:
             if found["ags"]:

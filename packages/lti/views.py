@@ -16,6 +16,7 @@ import urllib.parse
 
 from flask import Blueprint, current_app, jsonify, make_response, redirect, render_template, request, url_for
 from pydantic import Field
+from werkzeug.routing import BuildError
 
 from dashboard.api import (ApiBlueprint, ApiModel, Forbidden, allow_framing_from, cross_site_form, current_principal,
                            external_credential, external_url, public)
@@ -23,6 +24,7 @@ from dashboard.api import (ApiBlueprint, ApiModel, Forbidden, allow_framing_from
 from .launch import AGS_CLAIM, CLAIM, DEEP_LINKING, DL_CLAIM, LaunchRefused, deep_linking_response
 from . import grants
 from .binding import COOKIE, STORAGE, cookie_name, storage_key, storage_target
+from .exercises import PageKind
 from .tool import CREDENTIAL_TTL_S, DEEP_LINK_TTL_S, LOGIN_TTL_S, WINDOW_CODE_TTL_S, Tool, origin_of
 
 AUTHOR_ROLES = ("#Instructor", "#ContentDeveloper", "#Administrator")
@@ -75,6 +77,21 @@ def _launch_exercise(claims: dict) -> str:
     return custom or named
 
 
+IDE_SERVICE = "exercise"  # declared in this package's ide-services.toml
+
+
+def _code_urls(exercise, grant) -> dict | None:
+    """Where the exercise page starts and opens the learner's code editor, when the exercise
+    names the code page, the grant allows it and the IDE package serves it."""
+    if PageKind.code not in exercise.pages or "ide.code" not in grant.permissions:
+        return None
+    try:
+        return {"start": url_for("ide.start", service=IDE_SERVICE), "services": url_for("ide.services"),
+                "open": url_for("ide_mount.proxy_root", service=IDE_SERVICE)}
+    except BuildError:  # the IDE package is not active
+        return None
+
+
 def _exercise_page(tool: Tool, package, launch_id: str, user: str, frame_origins: list[str], window: bool):
     found = tool.store.launch(launch_id)
     exercise = tool.exercise(found["exercise"])
@@ -84,7 +101,7 @@ def _exercise_page(tool: Tool, package, launch_id: str, user: str, frame_origins
     allow_framing_from(frame_origins)
     return render_template(
         "lti/exercise.html", package=package, page=None, grant=credential, exercise=exercise, launch=found,
-        allowed=sorted(grant.permissions), withheld=sorted(grant.withheld),
+        allowed=sorted(grant.permissions), withheld=sorted(grant.withheld), code=_code_urls(exercise, grant),
         check_url=url_for("lti.run_check", launch_id=launch_id) if exercise.check else None,
         window_url=url_for("lti_mount.open_window", code=window_code) if window_code else None,
         in_window=window)

@@ -76,14 +76,17 @@ class Lti:
         return requests.post(self.platform.tool_launch_url, data=fields, timeout=30, headers=headers)
 
 
-def start_world(tmp_path_factory, platform: Platform):
+def start_world(tmp_path_factory, platform: Platform, learner_role: str = "viewer", settings: str = ""):
     data_dir = tmp_path_factory.mktemp("lti") / "dashboard"
     shutil.copytree(EXERCISES, data_dir / "package-data" / "lti" / "exercises")
+    if settings:
+        (data_dir / "settings.toml").write_text(settings)
     server = LiveServer(data_dir)
     try:
         done = dashboard_cli(server, "lti", "add-platform", "--issuer", platform.url, "--client-id", platform.client_id,
                              "--deployment-id", platform.deployment_id, "--auth-login-url", f"{platform.url}/auth",
-                             "--auth-token-url", f"{platform.url}/token", "--jwks-url", f"{platform.url}/jwks.json")
+                             "--auth-token-url", f"{platform.url}/token", "--jwks-url", f"{platform.url}/jwks.json",
+                             "--learner-role", learner_role)
         assert done.returncode == 0, done.stderr
         urls = dict(line.split("=", 1) for line in done.stdout.splitlines())
         assert urls == {"login_url": f"{server.url}/lti/login", "launch_url": f"{server.url}/lti/launch",

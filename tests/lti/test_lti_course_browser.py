@@ -11,10 +11,12 @@ from __future__ import annotations
 import shutil
 
 import pytest
+from helpers import ROOT
 from lti_platform import Platform
 from lti_support import start_world
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CODE_SERVER = ROOT / ".tools" / "code-server" / "bin" / "code-server"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync",
         "--test-third-party-cookie-phaseout"]  # Chrome's switch: third-party cookies blocked
@@ -22,7 +24,10 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-f
 
 @pytest.fixture(scope="module")
 def course(tmp_path_factory):
-    world = start_world(tmp_path_factory, Platform(hostname="localhost"))
+    assert CODE_SERVER.exists(), "code-server is missing: run `make test` (it installs it into .tools/)"
+    # developers may use the IDE: the learners get the exercise's code editor (not driving)
+    world = start_world(tmp_path_factory, Platform(hostname="localhost"), learner_role="developer",
+                        settings=f'[packages.ide]\nrunner = "local"\nprograms = {{ code-server = "{CODE_SERVER}" }}\n')
     yield world
     world.server.stop()
     world.platform.stop()
@@ -51,6 +56,20 @@ def test_a_course_page_launches_the_exercise_in_an_iframe_and_gets_the_grade(cou
         expect(tool.get_by_role("heading", name="A graded exercise (test)")).to_be_visible(timeout=15000)
         # the page's Socket.IO connection authenticated with the tab's credential, no cookie
         expect(tool.locator("#connection-status")).to_have_attribute("data-state", "online", timeout=15000)
+        # the code editor on the learner's exercise folder, in a new window (the frame's CSP is the course's)
+        (account,) = course.accounts()
+        folder = course.server.data_dir / "package-data" / "lti" / "workspaces" / account
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "my_solution.py").write_text("print('square')\n")
+        tool.get_by_role("button", name="Start the code editor").click()
+        expect(tool.get_by_role("link", name="Open the code editor")).to_be_visible(timeout=90000)
+        with context.expect_page() as editor_info:
+            tool.get_by_role("link", name="Open the code editor").click()
+        editor = editor_info.value
+        editor.wait_for_selector(".monaco-workbench", timeout=60000)
+        editor.wait_for_selector("text=my_solution.py", timeout=60000)  # its explorer: the exercise folder
+        assert "grant=" not in editor.url  # the credential left the URL for a cookie of the editor's path
+        editor.close()
         tool.get_by_role("button", name="Run the check").click()
         expect(tool.locator("#lti-result")).to_contain_text("Your grade was sent to the course", timeout=30000)
         expect(tool.locator("#lti-result")).to_contain_text("0.75 / 1")

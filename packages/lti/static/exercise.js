@@ -23,3 +23,38 @@
     }
   });
 })();
+
+// The learner's code editor: started with the tab's credential, opened in a new window by a link
+// that carries it once (the IDE turns it into a cookie of the editor's path and drops it).
+(function () {
+  "use strict";
+  const box = document.getElementById("lti-code");
+  if (!box) return;
+  const start = document.getElementById("lti-code-start");
+  const state = document.getElementById("lti-code-state");
+  const open = document.getElementById("lti-code-open");
+  const service = box.dataset.service;
+  const wait = (ms) => new Promise((r) => setTimeout(r, ms));
+  start.addEventListener("click", async () => {
+    start.disabled = true;
+    state.textContent = "Starting…";
+    try {
+      await window.dashboard.api("POST", box.dataset.startUrl);
+      for (let i = 0; i < 180; i++) {
+        const found = (await window.dashboard.api("GET", box.dataset.servicesUrl)).find((s) => s.id === service);
+        if (found && found.state === "ready") {
+          open.href = `${box.dataset.openUrl}?grant=${encodeURIComponent(window.dashboard.grant)}`;
+          open.hidden = false;
+          state.textContent = "Ready.";
+          return;
+        }
+        if (found && found.state === "failed") throw new Error(found.error || "it failed to start");
+        await wait(1000);
+      }
+      throw new Error("it did not start in time");
+    } catch (e) {
+      state.textContent = `The code editor could not start: ${e.message}`;
+      start.disabled = false;
+    }
+  });
+})();
