@@ -264,3 +264,38 @@ def test_a_drive_recording_opens_in_the_rerun_viewer_through_the_dashboard(stack
         assert time.time() < deadline, fetched
         page.wait_for_timeout(200)
     assert all(u.startswith(stack.url) or not u.startswith("http://127.0.0.1") for u in fetched)
+
+
+def test_the_map_is_hidden_with_a_note_while_the_robot_reports_no_position(stack, new_page):
+    """The simulator always has a position: states without one are delivered on the page's own
+    socket (newer than any it has seen), then the robot's own states show the map again."""
+    w = new_page()
+    ui_login(w.page, stack, "val")
+    sockets, seen = [], []
+
+    def route(ws):
+        server = ws.connect_to_server()
+        sockets.append(ws)
+        ws.on_message(lambda m: server.send(m))
+        server.on_message(lambda m: (seen.append(m) if isinstance(m, str) else None, ws.send(m)))
+
+    w.page.route_web_socket("**/socket.io/**", route)
+    w.page.goto(f"{stack.url}/teleop/drive")
+    svg = w.page.locator("#drive-map")
+    expect(svg).to_have_attribute("data-pose", re.compile(r"."), timeout=10_000)
+    w.page.evaluate("""() => { window.mapSeen = [];
+        const svg = document.getElementById("drive-map"), note = document.getElementById("map-note");
+        new MutationObserver(() => window.mapSeen.push([svg.hasAttribute("hidden"), note.hidden, note.textContent]))
+          .observe(svg, { attributes: true, attributeFilter: ["hidden"] }); }""")
+    latest = [json.loads(m[m.index("["):])[1] for m in seen if m.startswith("42/teleop,") and '"state"' in m[:40]][-1]
+    for k in range(1, 7):  # numbered a few seconds of pushes ahead (about 10 reads a second), so none comes between
+        lost = {**latest, "pose": None, "pose_source": None, "lease": {**latest["lease"], "rev": latest["lease"]["rev"] + 40 + k}}
+        for ws in sockets:
+            ws.send("42/teleop," + json.dumps(["state", lost]))
+    assert wait_for(lambda: [False, True] in [s[:2] for s in w.page.evaluate("() => window.mapSeen")], 20), \
+        w.page.evaluate("() => window.mapSeen")  # hidden, then shown again by the robot's own states
+    hidden = next(s for s in w.page.evaluate("() => window.mapSeen") if s[0])
+    assert hidden[1] is False and "reports no position right now" in hidden[2], hidden
+    expect(svg).to_be_visible()
+    expect(w.page.locator("#map-note")).to_be_hidden()
+    assert w.errors == []

@@ -131,10 +131,13 @@
     $("clear-trail").addEventListener("click", clear);
     function show(pose) {
       if (!pose) { // hidden only after a second without a position, not for one late push
-        if (++lost >= 5) { svg.hidden = true; note.hidden = false; note.textContent = `${cfg.robot} reports no position right now: the map is hidden until it does.`; }
+        if (++lost >= 5) { // (an <svg> has no .hidden property: the attribute, which the CSS hides)
+          svg.toggleAttribute("hidden", true); note.hidden = false;
+          note.textContent = `${cfg.robot} reports no position right now: the map is hidden until it does.`;
+        }
         return;
       }
-      lost = 0; svg.hidden = false; note.hidden = true;
+      lost = 0; svg.toggleAttribute("hidden", false); note.hidden = true;
       const last = trail[trail.length - 1];
       const step = last ? Math.hypot(pose.x - last.x, pose.y - last.y) : Infinity;
       if (step > JUMP_M && last) clear();
