@@ -85,8 +85,8 @@ def _start_robots(st) -> None:
 class _Shutdown:
     """The stop sequence of one serving process, each step once, in order."""
 
-    def __init__(self, st):
-        self.st = st
+    def __init__(self, app, st):
+        self.app, self.st = app, st
         self._robots_stopped = threading.Lock()
         self._robots_done = False
         self._rest: threading.Thread | None = None
@@ -112,7 +112,8 @@ class _Shutdown:
             print("Socket.IO clients disconnected", file=sys.stderr, flush=True)
         except Exception:
             log.exception("disconnecting the Socket.IO clients failed")
-        self.st.registry.shutdown()
+        with self.app.app_context():  # package hooks may use their services (robots, settings)
+            self.st.registry.shutdown()
 
     def finish(self) -> None:
         """Last: after the server stopped serving."""
@@ -169,7 +170,7 @@ def _gunicorn_app(config: Config, settings: ServerSettings):
 
         def load(self):  # in the worker process
             app, st = _build(config)
-            self.shutdown = _Shutdown(st)
+            self.shutdown = _Shutdown(app, st)
             return app
 
         def _worker_ready(self, worker):
@@ -209,7 +210,7 @@ def _exit_despite_stuck_requests(grace_s: float = 1.0) -> None:
     if stuck:
         import os
 
-        log.warning("%d request(s) still running at exit: ending them", len(stuck))
+        log.warning("%d thread(s) still running at exit, ending them: %s", len(stuck), ", ".join(stuck))
         logging.shutdown()
         sys.stdout.flush()
         sys.stderr.flush()
@@ -237,7 +238,7 @@ def _serve_dev(config: Config) -> None:
     app, st = _build(config)
     print("development server (--dev): Werkzeug, not for production; "
           "`dashboard serve` without --dev runs gunicorn", flush=True)
-    shutdown = _Shutdown(st)
+    shutdown = _Shutdown(app, st)
 
     def _stop(signum, _frame):
         shutdown.stop_robots()  # before anything else

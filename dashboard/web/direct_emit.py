@@ -70,6 +70,8 @@ class GuardedSocket:
     # -- what simple-websocket calls ---------------------------------------------------------------
     def send(self, data) -> int:
         with self._lock:
+            if self.closed:
+                raise BrokenPipeError("the WebSocket is closed")  # never a write on a socket the server may have closed
             if self._pending is not None:
                 self._sock.sendall(self._pending)
                 self._pending = None
@@ -123,13 +125,21 @@ class GuardedSocket:
             self._on_close(self)
 
     def close(self) -> None:
+        """simple-websocket's close: the connection is shut down, and the socket itself left
+        to the server, which closes it after the WSGI call (gunicorn counts its connections as
+        it closes them, and counts one twice if the app closed it first)."""
         self.detach()
         try:
             self._sock.shutdown(socket.SHUT_RDWR)  # wakes a writer blocked in sendall
         except OSError:
             pass
-        with self._input, self._lock:  # no read or direct write runs, or starts, on a closed (maybe reused) fd
-            self._sock.close()
+
+    def release(self) -> None:
+        """At the end of the WSGI call, before the server closes the socket: closed for us,
+        and no read or write of ours still runs on it (its fd may be reused next)."""
+        self.close()
+        with self._input, self._lock:
+            pass
 
     def __getattr__(self, name):  # fileno, getsockname, settimeout...
         return getattr(self._sock, name)
@@ -450,7 +460,7 @@ class DirectEmitter:
                 finally:
                     if sockets.get(eio_sid) is guarded:
                         del sockets[eio_sid]
-                    guarded.detach()  # before the server closes the socket
+                    guarded.release()  # before the server closes the socket
 
         return RegisteringWebSocket
 

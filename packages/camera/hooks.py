@@ -20,6 +20,11 @@ from .outq import unpack_outq
 BOUNDARY = "rdframe"
 RECHECK_S = 2.0  # open streams re-check their viewer's credentials this often
 MJPEG_SEND_BUFFER = 8 * 1024  # bytes; the kernel doubles it: less than one frame in flight
+# Per package instance (tests build many apps in one process): set when the dashboard stops,
+# and the fan-out's viewers then; open MJPEG streams end at once instead of holding the
+# server's graceful shutdown.
+_stopping: dict[int, threading.Event] = {}
+_viewers: dict[int, set] = {}
 
 
 class CameraUrls(BaseModel):
@@ -79,6 +84,10 @@ def _camera_or_404(package, robot: str, camera: str) -> cameras.Camera:
     return cam
 
 
+def _stopping_event(package) -> threading.Event:
+    return _stopping.setdefault(id(package), threading.Event())
+
+
 def _serve_by_fanout(package, cam, sock, min_interval: float, principal, permission: str) -> Response:
     try:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, MJPEG_SEND_BUFFER)
@@ -89,12 +98,16 @@ def _serve_by_fanout(package, cam, sock, min_interval: float, principal, permiss
         return served_directly()
     writer = mjpeg_fanout.for_camera(cam.link, cam.stream, BOUNDARY)
     viewer = mjpeg_fanout.Viewer(sock, min_interval)
+    stopping = _stopping_event(package)
+    live = _viewers.setdefault(id(package), set())
+    live.add(viewer)
     writer.add(viewer)
     try:
         while not viewer.done.wait(RECHECK_S):
-            if not still_valid(principal, permission):
-                break  # logged out, revoked or expired: the stream ends
+            if stopping.is_set() or not still_valid(principal, permission):
+                break  # the dashboard stops; or logged out, revoked or expired: the stream ends
     finally:
+        live.discard(viewer)
         viewer.stop(writer)
         sock.setblocking(True)
         try:
@@ -139,11 +152,13 @@ def create_blueprint(package) -> ApiBlueprint:
             except OSError:
                 pass
 
+        stopping = _stopping_event(package)
+
         def parts():
             seq, last_sent, checked = -1, 0.0, time.monotonic()
-            while True:
+            while not stopping.is_set():
                 wait_until_delivered(sock)  # the next frame is the newest once the viewer has this one
-                frame = cam.link.wait_newer(cam.stream, seq, timeout=RECHECK_S)
+                frame = cam.link.wait_newer(cam.stream, seq, timeout=0.5)  # short: the stop is seen soon
                 now = time.monotonic()
                 if now - checked >= RECHECK_S:
                     checked = now
@@ -249,6 +264,13 @@ class CameraNamespace(PackageNamespace):
 def dashboard_setup(package):
     package.add_blueprint(create_blueprint(package))
     package.add_namespace(CameraNamespace(package))
+
+
+@hookimpl
+def dashboard_shutdown(package):
+    _stopping_event(package).set()
+    for viewer in list(_viewers.get(id(package), ())):
+        viewer.close()  # its request thread sees it at once
 
 
 @hookimpl

@@ -3,8 +3,9 @@
 Each new frame becomes one multipart part (built once, original JPEG bytes), sent with one
 non-blocking ``send`` to each viewer that has received everything sent before (SIOCOUTQ is 0):
 a slow viewer gets the newest frame when it is ready, never a queue, and never delays the
-others. Viewers hand over their socket (Werkzeug's ``werkzeug.socket``); their request thread
-only waits, and re-checks the viewer's credentials.
+others. Viewers hand over their socket (the server's ``gunicorn.socket`` or ``werkzeug.socket``,
+``dashboard.api.client_socket``); their request thread only waits, and re-checks the viewer's
+credentials.
 
 With a few viewers the robot link's thread sends a new frame itself, as it arrives: a thread
 hand-off per frame costs more than the sends. The camera's writer thread does the rest (many

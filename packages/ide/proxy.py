@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import http.client
 import re
+import socket
 import threading
 from http.cookies import SimpleCookie
 from typing import Callable
@@ -14,7 +15,7 @@ from urllib.parse import quote, unquote
 import simple_websocket
 from flask import Response, abort, request, stream_with_context
 
-from dashboard.api import served_directly
+from dashboard.api import client_socket, served_directly
 
 HOP_BY_HOP = {"connection", "keep-alive", "proxy-authenticate", "proxy-authorization", "te", "trailer",
               "transfer-encoding", "upgrade", "host", "content-length"}
@@ -135,6 +136,24 @@ def forward_http(port: int, subpath: str, prefix: str, on_activity: Callable[[],
     return resp
 
 
+class _ServerClosesIt:
+    """The client's socket as simple-websocket gets it: its close() shuts the connection down
+    and leaves the socket to the server, which closes it after the request (gunicorn miscounts
+    its connections when the app closed one under it)."""
+
+    def __init__(self, sock):
+        self._sock = sock
+
+    def close(self) -> None:
+        try:
+            self._sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+
+    def __getattr__(self, name):
+        return getattr(self._sock, name)
+
+
 def forward_websocket(port: int, subpath: str, still_allowed: Callable[[], bool],
                       on_activity: Callable[[], None]) -> Response:
     offered = [p.strip() for p in request.headers.get("Sec-WebSocket-Protocol", "").split(",") if p.strip()]
@@ -146,7 +165,9 @@ def forward_websocket(port: int, subpath: str, still_allowed: Callable[[], bool]
                                                    receive_bytes=CHUNK)
     except Exception as exc:
         return Response(f"the service refused the WebSocket: {exc}", status=502, mimetype="text/plain")
-    client = simple_websocket.Server.accept(request.environ, subprotocols=[upstream.subprotocol]
+    sock = client_socket()
+    environ = {k: (_ServerClosesIt(v) if v is sock and sock is not None else v) for k, v in request.environ.items()}
+    client = simple_websocket.Server.accept(environ, subprotocols=[upstream.subprotocol]
                                             if upstream.subprotocol else None, receive_bytes=CHUNK)
 
     def service_to_browser():

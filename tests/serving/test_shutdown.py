@@ -9,6 +9,7 @@ import itertools
 import json
 import os
 import signal
+import socket
 import threading
 import time
 
@@ -123,7 +124,7 @@ def test_sigterm_stops_the_robot_first_and_exits_cleanly_within_the_graceful_tim
     log = list(server.lines)
     assert rc == 0, "\n".join(log)
     assert stopped_after < 1.0, stopped_after
-    assert exited_after < GRACEFUL_S, (exited_after, log)
+    assert exited_after < GRACEFUL_S, (exited_after, "\n".join(log))
     assert driver.closed_at is not None  # the session was ended, not left to the timeout
 
     def at(text: str) -> int:
@@ -136,3 +137,36 @@ def test_sigterm_stops_the_robot_first_and_exits_cleanly_within_the_graceful_tim
     assert at("robot links closed (robots stopped)") < at("Worker exiting")
     assert not any("Traceback" in line for line in log), "\n".join(log)
     assert not agent.proc.poll()  # the robot's agent is unharmed
+
+
+def test_sigterm_ends_open_camera_streams_instead_of_waiting_for_them(stack):
+    """An MJPEG viewer (the fan-out's and a downscaled one) and a Socket.IO watcher do not hold
+    the stop for the graceful timeout: the camera package ends its streams when it shuts down."""
+    from serving_support import Watcher, viewer_token
+
+    agent, server, monitor = stack
+    token = viewer_token(server)
+    host, port = server.url[7:].split(":")
+    streams = []
+    for query in ("", "?width=160"):
+        s = socket.create_connection((host, int(port)), timeout=10)
+        s.sendall(f"GET /api/camera/{ROBOT}/front/mjpeg{query} HTTP/1.1\r\nHost: {host}\r\n"
+                  f"Authorization: Bearer {token}\r\n\r\n".encode())
+        assert s.recv(65536).startswith(b"HTTP/1.1 200")
+        streams.append(s)
+    watcher = Watcher(server, token)
+    assert wait_for(lambda: len(watcher.frames) > 0, 10)
+    sent_at = time.monotonic()
+    os.kill(server.proc.pid, signal.SIGTERM)
+    for s in streams:  # each stream ends (EOF) rather than being cut when the process dies
+        s.settimeout(GRACEFUL_S)
+        while s.recv(65536):
+            pass
+    rc = server.proc.wait(timeout=GRACEFUL_S + 5)
+    exited_after = time.monotonic() - sent_at
+    print(f"with camera streams open: exited {exited_after:.2f} s after SIGTERM")
+    assert rc == 0 and exited_after < GRACEFUL_S - 1, (exited_after, "\n".join(server.lines))  # not held till the timeout
+    assert not any("still running at exit" in line or "Traceback" in line for line in server.lines), "\n".join(server.lines)
+    for s in streams:
+        s.close()
+    watcher.close()
