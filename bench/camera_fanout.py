@@ -7,7 +7,9 @@ count and time. Needs: pip install -e '.[bench]'.
 
     scripts/netns-run .venv/bin/python bench/camera_fanout.py --viewers 1,10,50,200 --seconds 6 --slow --repeat 3
 
-(--slow shapes loopback with tc, so it runs in a private network namespace.)
+(--slow shapes loopback with tc, so it runs in a private network namespace.) --server werkzeug
+serves the dashboard on the development server (`dashboard serve --dev`) instead of gunicorn,
+the default, for the two side by side; the server's CPU counts the gunicorn worker too.
 """
 
 from __future__ import annotations
@@ -51,9 +53,10 @@ def pct(values, q):
 
 
 class Stack:
-    """robot-agent (sim camera, ~28 KB JPEGs at 30 fps) and dashboard serve, as make run does."""
+    """robot-agent (sim camera, ~28 KB JPEGs at 30 fps) and dashboard serve, as make run does
+    (``server``: "gunicorn", or "werkzeug" for ``--dev``)."""
 
-    def __init__(self, work: Path):
+    def __init__(self, work: Path, server: str = "gunicorn"):
         self.work = work
         self.port = free_port()
         sock = work / "agent.sock"
@@ -68,7 +71,8 @@ class Stack:
         data = work / "dash"
         self.dashboard = subprocess.Popen([str(BIN / "dashboard"), "serve", "--data-dir", str(data), "--port",
                                            str(self.port), "--robot", f"unix:{sock}", "--robot-token-file",
-                                           str(work / "agent.token"), "--log-level", "warning"],
+                                           str(work / "agent.token"), "--log-level", "warning",
+                                           *(["--dev"] if server == "werkzeug" else [])],
                                           start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         import requests
 
@@ -76,7 +80,7 @@ class Stack:
             try:
                 if requests.get(f"http://127.0.0.1:{self.port}/healthz", timeout=1).ok:
                     break
-            except requests.ConnectionError:
+            except requests.RequestException:  # not listening yet, or gunicorn's worker still starting
                 time.sleep(0.1)
         run = lambda *a, **k: subprocess.run([str(BIN / "dashboard"), *a, "--data-dir", str(data)],  # noqa: E731
                                              capture_output=True, text=True, check=True, **k)
@@ -332,8 +336,12 @@ def main() -> int:
     ap.add_argument("--transports", default="mjpeg,socketio,foxglove")
     ap.add_argument("--slow", action="store_true", help="also run the two slow-viewer cases")
     ap.add_argument("--repeat", type=int, default=1, help="run the whole matrix this many times (median, spread)")
-    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "out" / "camera_fanout.json")
+    ap.add_argument("--server", choices=["gunicorn", "werkzeug"], default="gunicorn",
+                    help="the dashboard's server: gunicorn (dashboard serve) or werkzeug (dashboard serve --dev)")
+    ap.add_argument("--out", type=Path, default=None, help="default bench/out/camera_fanout[-werkzeug].json")
     args = ap.parse_args()
+    suffix = "" if args.server == "gunicorn" else f"-{args.server}"
+    args.out = args.out or ROOT / "bench" / "out" / f"camera_fanout{suffix}.json"
     counts = [int(x) for x in args.viewers.split(",") if x]  # "": only the slow-viewer cases
     if args.slow:
         require_private_netns()  # now, not ten minutes in
@@ -343,19 +351,21 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="fanout-") as tmp:
         stack, fox = None, None
         try:
-            stack = Stack(Path(tmp))
+            stack = Stack(Path(tmp), args.server)
             fox = FoxglovePeer(stack) if "foxglove" in args.transports else None
             kinds = args.transports.split(",")
             for run in range(args.repeat):  # whole matrices in turn: drift affects every transport alike
                 order = kinds[run % len(kinds):] + kinds[:run % len(kinds)]  # and each goes first in turn
                 for n in counts:
                     for kind in order:
-                        r = {"run": run, **asyncio.run(run_case(kind, n, args.seconds, stack, fox))}
+                        r = {"run": run, "server": args.server if kind != "foxglove" else None,
+                             **asyncio.run(run_case(kind, n, args.seconds, stack, fox))}
                         print(json.dumps(r), flush=True)
                         results.append(r)
                 if args.slow:
                     for kind, slow in (("socketio", "socketio-10fps"), ("mjpeg", "mjpeg-3mbit")):
-                        r = {"run": run, **asyncio.run(run_case(kind, 10, args.seconds, stack, fox, slow=slow))}
+                        r = {"run": run, "server": args.server,
+                             **asyncio.run(run_case(kind, 10, args.seconds, stack, fox, slow=slow))}
                         print(json.dumps(r), flush=True)
                         results.append(r)
         finally:
@@ -365,7 +375,8 @@ def main() -> int:
                 stack.stop()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": platform.platform(),
-            "cpus": os.cpu_count(), "python": platform.python_version(), "command": " ".join(sys.argv)}
+            "cpus": os.cpu_count(), "python": platform.python_version(), "command": " ".join(sys.argv),
+            "server": args.server}
     summary = summarize(results)
     for row in summary:
         print(json.dumps(row), flush=True)
@@ -381,7 +392,7 @@ def summarize(results: list[dict]) -> list[dict]:
         cases.setdefault((r["transport"], r["viewers"], r.get("slow")), []).append(r)
     rows = []
     for (kind, n, slow), runs in cases.items():
-        row = {"transport": kind, "viewers": n, "slow": slow, "runs": len(runs),
+        row = {"transport": kind, "server": runs[0].get("server"), "viewers": n, "slow": slow, "runs": len(runs),
                "served_min": min(r["connected_and_served"] for r in runs)}
         for key in ("age_p50_ms", "age_p99_ms", "fps_per_viewer_median", "server_cpu_us_per_frame",
                     "slow_fps", "slow_age_p50_ms", "slow_age_max_ms"):
