@@ -1,10 +1,14 @@
 #!/usr/bin/env python3
 """Teleop command latency: a Socket.IO client -> dashboard -> robot link -> robot-agent (ROS
 backend) -> an rclpy subscriber, p50/p99 over N commands at 20 Hz. Must run inside a private
-network namespace (DDS): scripts/netns-run .venv/bin/python bench/teleop_latency.py"""
+network namespace (DDS): scripts/netns-run .venv/bin/python bench/teleop_latency.py [--server werkzeug]
+
+--server werkzeug serves the dashboard on the development server (`dashboard serve --dev`)
+instead of gunicorn, the default, for the two side by side. N=<commands> in the environment."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -31,6 +35,10 @@ def free_port():
 
 
 def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--server", choices=["gunicorn", "werkzeug"], default="gunicorn",
+                    help="the dashboard's server: gunicorn (dashboard serve) or werkzeug (dashboard serve --dev)")
+    args = ap.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_STATIC_PEERS", "127.0.0.1")
     os.environ.setdefault("ROS_DOMAIN_ID", "43")
@@ -55,14 +63,14 @@ def main():
         data = work / "dash"
         procs.append(subprocess.Popen([str(BIN / "dashboard"), "serve", "--data-dir", str(data), "--port", str(port),
                                        "--robot", f"unix:{work}/a.sock", "--robot-token-file", str(work / "a.token"),
-                                       "--log-level", "warning"], start_new_session=True,
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                                       "--log-level", "warning", *(["--dev"] if args.server == "werkzeug" else [])],
+                                      start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         url = f"http://127.0.0.1:{port}"
         for _ in range(200):
             try:
                 if requests.get(url + "/healthz", timeout=1).ok:
                     break
-            except requests.ConnectionError:
+            except requests.RequestException:  # not listening yet, or gunicorn's worker still starting
                 time.sleep(0.1)
         cli = lambda *a, **k: subprocess.run([str(BIN / "dashboard"), *a, "--data-dir", str(data)],  # noqa: E731
                                              capture_output=True, text=True, check=True, **k)
@@ -123,12 +131,12 @@ def main():
         stop.set()
         result = {
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": platform.platform(),
-            "commands": N, "delivered": len(lat), "held": held,
+            "server": args.server, "commands": N, "delivered": len(lat), "held": held,
             "p50_ms": round(statistics.median(lat), 3), "p99_ms": round(lat[int(0.99 * (len(lat) - 1))], 3),
             "max_ms": round(lat[-1], 3), "over_8ms": sum(1 for x in lat if x > 8),
         }
         print(json.dumps(result))
-        out = ROOT / "bench" / "out" / "teleop_latency.json"
+        out = ROOT / "bench" / "out" / ("teleop_latency.json" if args.server == "gunicorn" else "teleop_latency-werkzeug.json")
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=2))
     finally:
