@@ -2,7 +2,8 @@
 agent, and the ROS-backed agent (issue 18: dashboard <= 80 MiB, ROS agent <= 60 MiB).
 
 Starts everything on loopback / Unix sockets, lets it settle, then samples VmRSS (and PSS,
-which shares libraries fairly) once a second. The viewer is real Chromium (Debian's) on the
+which shares libraries fairly) once a second, of each process and its children: the dashboard
+is gunicorn's master and its one worker (both counted; each listed). The viewer is real Chromium (Debian's) on the
 home page, logged in. The ROS agent runs inside scripts/netns-run (needs root and rclpy).
 
     .venv/bin/python bench/footprint.py [--settle 15] [--samples 10] [--no-ros]
@@ -31,7 +32,15 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run"
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
 
-def memory_mib(pid: int) -> tuple[float, float]:
+def tree(pid: int) -> list[int]:
+    """The process and its children: `dashboard serve` is gunicorn's master and its worker."""
+    import psutil
+
+    proc = psutil.Process(pid)
+    return [pid, *(c.pid for c in proc.children(recursive=True))]
+
+
+def process_memory_mib(pid: int) -> tuple[float, float]:
     """(RSS, PSS) of one process in MiB."""
     values = {}
     for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines()[1:]:
@@ -40,13 +49,19 @@ def memory_mib(pid: int) -> tuple[float, float]:
     return values["Rss"] / 1024, values["Pss"] / 1024
 
 
+def memory_mib(pid: int) -> tuple[float, float]:
+    """(RSS, PSS) in MiB of the process and its children, summed (PSS splits what they share)."""
+    each = [process_memory_mib(member) for member in tree(pid)]
+    return sum(r for r, _ in each), sum(p for _, p in each)
+
+
 HEAVY = {"numpy": "/numpy/", "OpenCV": "/cv2/", "rerun": "/rerun_bindings/", "cryptography": "/cryptography/",
          "rclpy": "/rclpy/"}
 
 
 def heavy_loaded(pid: int) -> list[str]:
-    """Which heavy native libraries the process has mapped (imported at some point)."""
-    maps = Path(f"/proc/{pid}/maps").read_text()
+    """Which heavy native libraries the process (or a child) has mapped (imported at some point)."""
+    maps = "".join(Path(f"/proc/{member}/maps").read_text() for member in tree(pid))
     return [name for name, marker in HEAVY.items() if marker in maps]
 
 
@@ -58,8 +73,10 @@ def sample(pid: int, settle: float, samples: int) -> dict:
         rss.append(r)
         pss.append(p)
         time.sleep(1)
+    members = tree(pid)
     return {"rss_mib": round(statistics.median(rss), 1), "rss_max_mib": round(max(rss), 1),
-            "pss_mib": round(statistics.median(pss), 1), "loaded": heavy_loaded(pid)}
+            "pss_mib": round(statistics.median(pss), 1), "loaded": heavy_loaded(pid), "processes": len(members),
+            "rss_per_process_mib": [round(process_memory_mib(m)[0], 1) for m in members]}
 
 
 def free_port() -> int:

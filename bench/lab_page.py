@@ -104,7 +104,7 @@ def main() -> None:
                 lab = requests.get(f"{url}/api/autolab/lab", headers=headers, timeout=2).json()
                 if all((r.get("pose") or {}).get("age_s") is not None for r in lab["robots"]):
                     break
-            except (requests.ConnectionError, ValueError, KeyError):
+            except (requests.RequestException, ValueError, KeyError):  # also while gunicorn's worker starts
                 pass
             time.sleep(0.2)
         else:
@@ -132,17 +132,21 @@ def main() -> None:
                 time.sleep(max(0.0, t0 + args.poll_ms / 1000 - time.time()))
 
         threading.Thread(target=poll, daemon=True).start()
+        # each with its children: `dashboard serve` is gunicorn's master and its worker
         procs = {"agent": psutil.Process(agent.pid), "dashboard": psutil.Process(dashboard.pid)}
+
+        def cpu_s(proc) -> float:
+            return sum(t.user + t.system for t in (p.cpu_times() for p in [proc, *proc.children(recursive=True)]))
+
         time.sleep(3)  # warm up
         windows = []
         for _ in range(max(1, int(args.seconds / WINDOW_S))):
             frames = {n: viewers[n].frames for n in NAMES}
-            cpu0 = {k: p.cpu_times() for k, p in procs.items()}
+            cpu0 = {k: cpu_s(p) for k, p in procs.items()}
             t0 = time.time()
             time.sleep(WINDOW_S)
             t1 = time.time()
-            cpu = {k: 100 * (p.cpu_times().user + p.cpu_times().system - cpu0[k].user - cpu0[k].system) / (t1 - t0)
-                   for k, p in procs.items()}
+            cpu = {k: 100 * (cpu_s(p) - cpu0[k]) / (t1 - t0) for k, p in procs.items()}
             with lock:
                 seen = {n: [s for s in samples[n] if t0 <= s[0] < t1] for n in NAMES}
             windows.append({"cpu": cpu, "fps": {n: (viewers[n].frames - frames[n]) / (t1 - t0) for n in NAMES},
