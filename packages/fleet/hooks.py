@@ -34,7 +34,7 @@ class CameraState(BaseModel):
 
 class RobotUrls(BaseModel):
     drive: str | None = None  # the Drive page for this robot (teleop active, and the viewer may see it)
-    camera: str | None = None  # its live MJPEG stream (camera active, and the viewer may watch)
+    camera: str | None = None  # its live MJPEG stream (camera active, the viewer may watch, robot online)
 
 
 class FleetRobot(BaseModel):
@@ -109,7 +109,7 @@ def robot_urls(package):
         urls = {}
         if drive:
             urls["drive"] = url_for("cms.page", pkg=DRIVE_PAGE[0], page=DRIVE_PAGE[1], robot=row["name"])
-        if camera and row.get("camera"):
+        if camera and row.get("camera") and row["online"]:
             urls["camera"] = url_for(CAMERA_STREAM[1], robot=row["name"], camera=row["camera"]["camera"])
         return urls
 

@@ -95,6 +95,7 @@ def test_a_killed_robot_goes_offline_within_a_bound(fleet):
     loner = robots[LONER]
     assert loner["online"] is False and loner["latency_ms"] is None and loner["moving"] is None
     assert loner["since"] >= killed_at - 1 and loner["error"], loner
+    assert loner["urls"]["camera"] is None and loner["urls"]["drive"]  # no stream to open; its page still is
     snapshot = fleet.snapshot()
     assert snapshot["robots"][0]["name"] == LONER and snapshot["counts"]["offline"] == 1
     assert sum(r["state"] == "online" for r in snapshot["robots"]) == 19  # the lab goes on
