@@ -177,7 +177,8 @@ def create_mount(service_ids: list[str]) -> Blueprint:
     bp = Blueprint("ide_mount", __name__)
     methods = ["GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"]
     # Only declared services have a URL (and /ide/<page> stays the package's pages).
-    service = f"<any({', '.join(service_ids)}):service>"
+    # Quoted: an id with "-" (exercise-desktop) is not a bare converter argument.
+    service = f"<any({', '.join(repr(i) for i in service_ids)}):service>"
 
     # Reaching a running service needs its permission on a live session, checked on every
     # request and every half second on WebSockets; the recent login was asked for at start.

@@ -25,6 +25,7 @@ from .services import ServiceSpec, locate, missing
 STARTING, READY, FAILED = "starting", "ready", "failed"
 REAP_INTERVAL_S = 2.0
 SOCKET_NAME = "service.sock"
+IDE_DIR = Path(__file__).resolve().parent  # {ide_dir}: this package's helpers (desktop/session.py)
 
 
 class StartRefused(Exception):
@@ -190,7 +191,8 @@ class Manager:
                 "socket": f"{socket_dir}/{SOCKET_NAME}" if instance.socket_dir else "",
                 "workspace": WORKSPACE if inside else str(instance.workspace),
                 "instance_dir": INSTANCE_DIR if inside else str(instance.instance_dir),
-                "package_dir": spec.package_dir, "bin": programs, "base_path": base_path or f"/ide/{spec.id}/"}
+                "package_dir": spec.package_dir, "ide_dir": str(IDE_DIR), "bin": programs,
+                "base_path": base_path or f"/ide/{spec.id}/"}
 
     def _launch(self, spec: ServiceSpec, instance: Instance) -> None:
         runner = self.runners[instance.runner]

@@ -5,7 +5,8 @@ active package (a course package can add Jupyter or a simulator GUI). Each proce
 a template filled per instance: ``{port}`` (the proxied port), ``{ports[name]}`` (extra
 loopback ports), ``{socket}`` (the Unix socket to listen on, for ``listen = "unix"``),
 ``{display}``, ``{workspace}``, ``{instance_dir}``, ``{package_dir}`` (the declaring
-package's folder), ``{base_path}`` (the proxy prefix, for services that must know it), and
+package's folder), ``{ide_dir}`` (this package's folder: ``desktop/session.py`` starts a window
+manager and tools), ``{base_path}`` (the proxy prefix, for services that must know it), and
 ``{bin[name]}`` (a required program)."""
 
 from __future__ import annotations

@@ -26,6 +26,9 @@ class PageKind(str, Enum):
     desktop = "desktop"  # the VNC desktop with the exercise's tools
 
 
+DesktopTool = Literal["terminal", "file-manager", "rviz"]  # the names packages/ide/desktop/session.py knows
+
+
 class RobotSpec(Strict):
     kind: Literal["sim", "real"] = Field("sim", description="a simulated robot (default) or a real one")
     sharing: Literal["per_learner", "shared"] = Field(
@@ -53,8 +56,8 @@ class Exercise(Strict):
     robot: RobotSpec = RobotSpec()
     check: CommandCheck | None = None
     grading: Grading = Grading()
-    tools: list[str] = Field(default_factory=lambda: ["terminal", "file-manager"],
-                             description="desktop tools to start (when the desktop page is named)")
+    tools: list[DesktopTool] = Field(default_factory=lambda: ["terminal", "file-manager"],
+                                     description="desktop tools to start (when the desktop page is named)")
 
     @field_validator("id")
     @classmethod

@@ -149,6 +149,15 @@ class Tool:
         editor opens and the check runs."""
         return self.workspaces / user
 
+    def prepare_folder(self, user: str, exercise: exercises.Exercise) -> Path:
+        """The learner's exercise folder, with the desktop tools the exercise names
+        (``.desktop-tools``, read by the desktop's session)."""
+        folder = self.learner_folder(user)
+        folder.mkdir(parents=True, exist_ok=True)
+        if exercises.PageKind.desktop in exercise.pages:
+            (folder / ".desktop-tools").write_text("".join(f"{t}\n" for t in exercise.tools))
+        return folder
+
     # -- grades ---------------------------------------------------------------------------------
     def run_check(self, by, launch_id: str) -> dict:
         found = self.store.launch(launch_id)

@@ -77,19 +77,25 @@ def _launch_exercise(claims: dict) -> str:
     return custom or named
 
 
-IDE_SERVICE = "exercise"  # declared in this package's ide-services.toml
+# The IDE services this package declares (ide-services.toml), for the exercise pages that use them.
+IDE_SERVICES = {PageKind.code: ("exercise", "ide.code", "code editor", "VS Code on your exercise folder"),
+                PageKind.desktop: ("exercise-desktop", "ide.desktop", "desktop", "with the exercise's tools")}
 
 
-def _code_urls(exercise, grant) -> dict | None:
-    """Where the exercise page starts and opens the learner's code editor, when the exercise
-    names the code page, the grant allows it and the IDE package serves it."""
-    if PageKind.code not in exercise.pages or "ide.code" not in grant.permissions:
-        return None
-    try:
-        return {"start": url_for("ide.start", service=IDE_SERVICE), "services": url_for("ide.services"),
-                "open": url_for("ide_mount.proxy_root", service=IDE_SERVICE)}
-    except BuildError:  # the IDE package is not active
-        return None
+def _ide_boxes(exercise, grant) -> list[dict]:
+    """The exercise's IDE services the learner's grant allows, with the IDE's REST URLs (none
+    when the IDE package is not active)."""
+    boxes = []
+    for page in exercise.pages:
+        if page not in IDE_SERVICES or IDE_SERVICES[page][1] not in grant.permissions:
+            continue
+        service, _permission, name, note = IDE_SERVICES[page]
+        try:
+            boxes.append({"service": service, "name": name, "note": note,
+                          "start": url_for("ide.start", service=service), "services": url_for("ide.services")})
+        except BuildError:  # the IDE package is not active
+            return []
+    return boxes
 
 
 def _exercise_page(tool: Tool, package, launch_id: str, user: str, frame_origins: list[str], window: bool):
@@ -101,7 +107,7 @@ def _exercise_page(tool: Tool, package, launch_id: str, user: str, frame_origins
     allow_framing_from(frame_origins)
     return render_template(
         "lti/exercise.html", package=package, page=None, grant=credential, exercise=exercise, launch=found,
-        allowed=sorted(grant.permissions), withheld=sorted(grant.withheld), code=_code_urls(exercise, grant),
+        allowed=sorted(grant.permissions), withheld=sorted(grant.withheld), ide_boxes=_ide_boxes(exercise, grant),
         check_url=url_for("lti.run_check", launch_id=launch_id) if exercise.check else None,
         window_url=url_for("lti_mount.open_window", code=window_code) if window_code else None,
         in_window=window)
@@ -172,6 +178,7 @@ def create_mount(tool: Tool, package) -> Blueprint:
         if exercise_id not in tool.exercises()[0]:
             return refused(f"the course links to exercise {exercise_id!r}, which this dashboard does not have", 404)
         learner, _grant = tool.learner(platform, claims, tool.exercise(exercise_id))
+        tool.prepare_folder(learner["name"], tool.exercise(exercise_id))
         launch_id = tool.store.add_launch(platform["id"], learner["name"], str(claims["sub"]), exercise_id,
                                           claims.get(AGS_CLAIM) or {})
         return _exercise_page(tool, package, launch_id, learner["name"], tool.frame_origins(platform), window=False)

@@ -130,3 +130,38 @@ def test_someone_elses_launch_posted_into_the_frame_is_refused(course, chromium)
         assert set(course.all_accounts()) == before
     finally:
         context.close()
+
+
+def test_a_desktop_exercise_opens_a_desktop_with_its_tools(course, chromium):
+    import os
+    import subprocess
+
+    import psutil
+    from helpers import wait_for
+    from playwright.sync_api import expect
+
+    context = chromium.new_context()
+    try:
+        page = context.new_page()
+        page.goto(f"{course.platform.url}/course/desktop-tools?user=quinn")
+        tool = page.frame_locator("#tool")
+        expect(tool.get_by_role("heading", name="A desktop exercise (test)")).to_be_visible(timeout=15000)
+        tool.get_by_role("button", name="Start the desktop").click()
+        expect(tool.get_by_role("link", name="Open the desktop")).to_be_visible(timeout=60000)
+        with context.expect_page() as desktop_info:
+            tool.get_by_role("link", name="Open the desktop").click()
+        desktop = desktop_info.value
+        desktop.wait_for_function("document.documentElement.classList.contains('noVNC_connected')", timeout=30000)
+        # on the learner's display: a window manager, the terminal and the file manager the exercise names
+        xvfb = [p for p in psutil.Process(course.server.proc.pid).children(recursive=True) if p.name() == "Xvfb"]
+        assert len(xvfb) == 1
+        display = next(a for a in xvfb[0].cmdline() if a.startswith(":"))
+
+        def windows() -> str:
+            return subprocess.run(["xwininfo", "-root", "-tree"], capture_output=True, text=True, timeout=10,
+                                  env={**os.environ, "DISPLAY": display}).stdout.lower()
+
+        assert wait_for(lambda: "xterm" in windows() and "pcmanfm" in windows(), 30, 0.5), windows()
+        assert "openbox" in {p.name() for p in psutil.Process(course.server.proc.pid).children(recursive=True)}
+    finally:
+        context.close()

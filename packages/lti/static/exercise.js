@@ -24,16 +24,13 @@
   });
 })();
 
-// The learner's code editor: started with the tab's credential, opened in a new window by a link
-// that carries it once (the IDE turns it into a cookie of the editor's path and drops it).
-(function () {
+// The learner's code editor and desktop: started with the tab's credential, opened in a new
+// window by a link that carries it once (the IDE turns it into a cookie of that service's path).
+document.querySelectorAll(".lti-ide").forEach((box) => {
   "use strict";
-  const box = document.getElementById("lti-code");
-  if (!box) return;
-  const start = document.getElementById("lti-code-start");
-  const state = document.getElementById("lti-code-state");
-  const open = document.getElementById("lti-code-open");
-  const service = box.dataset.service;
+  const start = box.querySelector(".lti-ide-start");
+  const state = box.querySelector(".lti-ide-state");
+  const open = box.querySelector(".lti-ide-open");
   const wait = (ms) => new Promise((r) => setTimeout(r, ms));
   start.addEventListener("click", async () => {
     start.disabled = true;
@@ -41,9 +38,11 @@
     try {
       await window.dashboard.api("POST", box.dataset.startUrl);
       for (let i = 0; i < 180; i++) {
-        const found = (await window.dashboard.api("GET", box.dataset.servicesUrl)).find((s) => s.id === service);
+        const services = await window.dashboard.api("GET", box.dataset.servicesUrl);
+        const found = services.find((s) => s.id === box.dataset.service);
         if (found && found.state === "ready") {
-          open.href = `${box.dataset.openUrl}?grant=${encodeURIComponent(window.dashboard.grant)}`;
+          const sep = found.url.includes("?") ? "&" : "?";
+          open.href = `${found.url}${sep}grant=${encodeURIComponent(window.dashboard.grant)}`;
           open.hidden = false;
           state.textContent = "Ready.";
           return;
@@ -53,8 +52,8 @@
       }
       throw new Error("it did not start in time");
     } catch (e) {
-      state.textContent = `The code editor could not start: ${e.message}`;
+      state.textContent = `It could not start: ${e.message}`;
       start.disabled = false;
     }
   });
-})();
+});
