@@ -165,7 +165,10 @@ def _credential_handoff(service: str):
     """A link that carries a tab credential (``?grant=``, an LTI learner's, who has no session):
     the credential goes into an HttpOnly cookie of this service's path only (Partitioned and
     SameSite=None, so it also works in a course's frame), and the browser comes back without it
-    in the URL, so the service never sees it (the proxy never forwards the cookie either)."""
+    in the URL, so the service never sees it (the proxy never forwards the cookie either). Only a
+    link followed from the dashboard's own pages: another site's link would put its credential
+    in a visitor's browser (who would then work in someone else's service)."""
+    same_origin_only()  # only our own pages hand a credential over (a link on another site: refused)
     query = urllib.parse.urlencode([(k, v) for k, v in request.args.items(multi=True) if k != "grant"])
     resp = redirect(request.script_root + request.path + (f"?{query}" if query else ""), code=303)
     resp.set_cookie(CREDENTIAL_COOKIE, request.args["grant"], path=_proxy_prefix(service), secure=True,
