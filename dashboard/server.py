@@ -15,6 +15,7 @@ the database is closed last."""
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import socket
 import sys
@@ -87,13 +88,13 @@ class _Shutdown:
 
     def __init__(self, app, st):
         self.app, self.st = app, st
-        self._robots_stopped = threading.Lock()
+        self._robots_lock = threading.Lock()
         self._robots_done = False
         self._rest: threading.Thread | None = None
 
     def stop_robots(self) -> None:
         """First of all: no command reaches a robot once this returns."""
-        with self._robots_stopped:
+        with self._robots_lock:
             if not self._robots_done:
                 self._robots_done = True
                 self.st.robots.stop()
@@ -208,8 +209,6 @@ def _exit_despite_stuck_requests(grace_s: float = 1.0) -> None:
             thread.join(max(0.0, deadline - time.monotonic()))
     stuck = [t.name for t in threading.enumerate() if t is not threading.current_thread() and not t.daemon and t.is_alive()]
     if stuck:
-        import os
-
         log.warning("%d thread(s) still running at exit, ending them: %s", len(stuck), ", ".join(stuck))
         logging.shutdown()
         sys.stdout.flush()

@@ -68,3 +68,15 @@ def test_both_camera_fast_paths_under_gunicorn(live_server, agent):
     assert wait_for(lambda: requests.get(server.url + "/healthz", timeout=5).ok, 5)
     log = "\n".join(server.lines)
     assert "Traceback" not in log and "Error handling request" not in log, log
+
+
+def test_gunicorn_trusts_no_forwarded_header_itself(live_server):
+    """A client on loopback saying X-Forwarded-Proto: https does not make the request secure:
+    only the dashboard's proxy_fix setting decides (gunicorn would trust 127.0.0.1 by default)."""
+    server = live_server()
+    page = requests.get(server.url + "/login", headers={"X-Forwarded-Proto": "https", "X-Forwarded-Ssl": "on"},
+                        timeout=5)
+    assert page.status_code == 200
+    cookies = page.headers.get("Set-Cookie", "")
+    assert cookies and "secure" not in cookies.lower(), cookies
+    assert "Strict-Transport-Security" not in page.headers
