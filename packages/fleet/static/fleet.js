@@ -75,14 +75,14 @@
     links.className = "fleet-links";
     if (robot.urls.drive) {
       const a = document.createElement("a");
-      a.className = "button secondary fleet-drive";
+      a.className = "fleet-drive";
       a.href = robot.urls.drive;
       a.textContent = "Drive";
       links.append(a);
     }
     if (robot.urls.camera) {
       const a = document.createElement("a");
-      a.className = "button secondary fleet-camera-link";
+      a.className = "fleet-camera-link";
       a.href = robot.urls.camera;
       a.target = "_blank";
       a.rel = "noopener";
