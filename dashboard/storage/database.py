@@ -18,12 +18,14 @@ from typing import Iterator
 
 from sqlalchemy import Connection, create_engine, event, text
 from sqlalchemy.engine import make_url
+from sqlalchemy.exc import DBAPIError
 
 
 # One advisory lock key for "a write transaction of robot-dashboard" (an arbitrary 63-bit number).
 WRITE_LOCK_KEY = 0x7264_6173_6862  # "rdashb"
 LOCK_TIMEOUT = "5s"  # as SQLite's busy_timeout: a writer waits this long for another, then fails
 SUPPORTED_BACKENDS = ("sqlite", "postgresql")
+_SNAPSHOT = text("SELECT pg_current_snapshot()::text")
 _TAKE_WRITE_LOCK = text("SELECT set_config('lock_timeout', :timeout, true), pg_advisory_xact_lock(:key)")
 
 
@@ -42,7 +44,7 @@ class Database:
         self.engine = create_engine(url, pool_pre_ping=not self.is_sqlite, **pool)
         database = make_url(url).database if self.is_sqlite else None
         self._marker_file = database if database and database != ":memory:" else None  # for change_marker
-        self._marker_conn: sqlite3.Connection | None = None
+        self._marker_conn = None  # sqlite3.Connection, or a SQLAlchemy Connection on PostgreSQL
         self._marker_lock = threading.Lock()
         if self.is_sqlite:
             event.listen(self.engine, "connect", _sqlite_pragmas)
@@ -73,22 +75,39 @@ class Database:
             with conn.begin():
                 yield conn
 
-    def change_marker(self) -> int | None:
-        """A number that changes whenever any connection, in any process, commits to the
-        database (SQLite's ``data_version``): lets hot paths reuse what they read until
-        something changed. None when unknown (not a SQLite file): do not cache then."""
-        if self._marker_file is None:
+    def change_marker(self) -> int | str | None:
+        """A value that changes whenever any connection, in any process, commits a write to
+        the database: lets hot paths reuse what they read until something changed. SQLite: its
+        ``data_version``. PostgreSQL: the current snapshot (``xmin:xmax:in-progress ids``),
+        which moves only when a transaction that wrote ends (a read-only one takes no
+        transaction id); an abort moves it too, which only costs a re-read. None when unknown
+        (an in-memory SQLite database, or the query failed): do not cache then."""
+        if self.is_sqlite and self._marker_file is None:
             return None
         with self._marker_lock:
-            if self._marker_conn is None:
-                self._marker_conn = sqlite3.connect(self._marker_file, check_same_thread=False)
-            return self._marker_conn.execute("PRAGMA data_version").fetchone()[0]
+            if self.is_sqlite:
+                if self._marker_conn is None:
+                    self._marker_conn = sqlite3.connect(self._marker_file, check_same_thread=False)
+                return self._marker_conn.execute("PRAGMA data_version").fetchone()[0]
+            try:
+                if self._marker_conn is None:  # its own connection, autocommit: one round trip a look
+                    self._marker_conn = self.engine.connect().execution_options(isolation_level="AUTOCOMMIT")
+                return self._marker_conn.execute(_SNAPSHOT).scalar_one()
+            except DBAPIError:
+                self._drop_marker_conn()  # the server restarted or the connection broke: a new one next time
+                return None
+
+    def _drop_marker_conn(self) -> None:
+        if self._marker_conn is not None:
+            try:
+                self._marker_conn.close()
+            except Exception:
+                pass
+            self._marker_conn = None
 
     def dispose(self) -> None:
         with self._marker_lock:
-            if self._marker_conn is not None:
-                self._marker_conn.close()
-                self._marker_conn = None
+            self._drop_marker_conn()
         self.engine.dispose()
 
 

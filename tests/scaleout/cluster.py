@@ -71,6 +71,7 @@ class Cluster:
     b: LiveServer
     nginx: Nginx
     url: str
+    database_url: str = ""
     tokens: dict[str, str] = field(default_factory=dict)
     clients: list = field(default_factory=list)
 

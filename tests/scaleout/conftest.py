@@ -58,7 +58,7 @@ def cluster(tmp_path_factory):
         nginx = Nginx(root / "nginx", UPSTREAM.format(a=a.port, b=b.port, port=port, cookie=NODE_COOKIE))
         started.append(nginx)
         nginx.wait(port)
-        c = Cluster(root, postgres, redis, agent, a, b, nginx, f"http://127.0.0.1:{port}")
+        c = Cluster(root, postgres, redis, agent, a, b, nginx, f"http://127.0.0.1:{port}", database_url)
         for user, role in (("op1", "operator"), ("op2", "operator"), ("watcher", "viewer")):
             added = cli("users", "add", user, "--role", role, data_dir=a.data_dir, input=PASSWORD + "\n")
             assert added.returncode == 0, added.stderr

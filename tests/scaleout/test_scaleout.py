@@ -117,3 +117,30 @@ def test_a_lease_taken_via_a_blocks_a_driver_on_b(cluster):
     assert call(other, "acquire", {"robot": ROBOT})["ok"]
     assert call(driver, "acquire", {"robot": ROBOT})["error"]["code"] == "lease_held"
     assert call(other, "release", {"robot": ROBOT})["ok"]
+
+
+def test_a_token_revoked_elsewhere_is_refused_at_once_on_a(cluster):
+    """A process reuses a resolved principal while the database is unchanged (PostgreSQL: its
+    snapshot): a revocation committed by anyone else must end that reuse at once."""
+    from helpers import PASSWORD, cli
+
+    from dashboard.auth import tokens
+    from dashboard.storage import Database
+
+    added = cli("users", "add", "temp", "--role", "viewer", data_dir=cluster.a.data_dir, input=PASSWORD + "\n")
+    assert added.returncode == 0, added.stderr
+    token = cli("tokens", "create", "--user", "temp", data_dir=cluster.a.data_dir).stdout.strip().splitlines()[-1]
+    cluster.tokens["temp"] = token
+    client = cluster.sio("temp", "/relay", via=cluster.a)
+    for _ in range(5):  # resolved, then reused while nothing changes
+        assert call(client, "whoami", None, "/relay")["ok"]
+    db = Database(cluster.database_url)  # another process's write, well inside the 1 s reuse
+    try:
+        tokens.revoke(db, token.split("_")[1])
+    finally:
+        db.dispose()
+    try:
+        answer = call(client, "whoami", None, "/relay")
+    except Exception:  # disconnected: refused as well
+        return
+    assert answer["ok"] is False, answer
