@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import threading
 import time
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from typing import Callable, Iterator
 
@@ -242,6 +242,8 @@ class DatabaseStore:
 
     def __init__(self, db):
         self.db = db
+        self.seen: dict[str, tuple[object, dict | None]] = {}  # robot -> (change marker, row) last read
+        self.seen_lock = threading.Lock()
 
     @contextmanager
     def writing(self) -> Iterator["_DatabaseTransaction"]:
@@ -249,14 +251,48 @@ class DatabaseStore:
             yield _DatabaseTransaction(conn)
 
     @contextmanager
-    def reading(self) -> Iterator["_DatabaseTransaction"]:
-        with self.db.read() as conn:
-            yield _DatabaseTransaction(conn, read_only=True)
+    def reading(self) -> Iterator["_Reads"]:
+        with ExitStack() as stack:  # a read transaction only if something must be read
+            yield _Reads(self, lambda: stack.enter_context(self.db.read()))
+
+
+class _Reads:
+    """Reads of the leases (every drive command checks its lease twice). A row is read again
+    only when the database's change marker moved since it was last read: the marker is taken
+    before the row, so any write committed after that read moves it. One round trip instead
+    of a read transaction's several; unchanged rules."""
+
+    def __init__(self, store: DatabaseStore, connect: Callable):
+        self.store, self._connect, self._conn = store, connect, None
+
+    def get(self, robot: str) -> Lease | None:
+        marker = self.store.db.change_marker()
+        with self.store.seen_lock:
+            seen = self.store.seen.get(robot)
+        if marker is not None and seen is not None and seen[0] == marker:
+            row = seen[1]
+        else:
+            if self._conn is None:
+                self._conn = self._connect()
+            found = self._conn.execute(select(lease_table).where(lease_table.c.robot == robot)).mappings().first()
+            row = None if found is None else dict(found)
+            if marker is not None:
+                with self.store.seen_lock:
+                    self.store.seen[robot] = (marker, row)
+        return None if row is None else _lease_of(row)  # a new object each time: callers change it
+
+    def put(self, robot: str, lease: Lease) -> None:
+        pass  # a lapse or a new lease seen while reading is written by the next change
+
+    def all(self) -> dict[str, Lease]:
+        if self._conn is None:
+            self._conn = self._connect()
+        return {row["robot"]: _lease_of(row) for row in self._conn.execute(select(lease_table)).mappings()}
 
 
 class _DatabaseTransaction:
-    def __init__(self, conn, read_only: bool = False):
-        self.conn, self.read_only = conn, read_only
+    def __init__(self, conn):
+        self.conn = conn
         self._stored: dict[str, tuple] = {}  # what each row held when read, to write only changes
 
     def get(self, robot: str) -> Lease | None:
@@ -267,8 +303,6 @@ class _DatabaseTransaction:
         return {row["robot"]: self._remember(row) for row in self.conn.execute(select(lease_table)).mappings()}
 
     def put(self, robot: str, lease: Lease) -> None:
-        if self.read_only:
-            return  # a lapse or a new lease seen while reading is written by the next change
         values = _row(lease)
         before = self._stored.get(robot)
         if before == tuple(values.values()):
@@ -280,11 +314,15 @@ class _DatabaseTransaction:
         self._stored[robot] = tuple(values.values())
 
     def _remember(self, row) -> Lease:
-        lease = Lease(holder=row["holder"], connection=row["connection"], since=row["since"],
-                      last_active=row["last_active"],
-                      requests=[Request(user, conn) for user, conn in json.loads(row["requests"])])
+        lease = _lease_of(row)
         self._stored[row["robot"]] = tuple(_row(lease).values())
         return lease
+
+
+def _lease_of(row) -> Lease:
+    return Lease(holder=row["holder"], connection=row["connection"], since=row["since"],
+                 last_active=row["last_active"],
+                 requests=[Request(user, conn) for user, conn in json.loads(row["requests"])])
 
 
 def _row(lease: Lease) -> dict:

@@ -283,3 +283,51 @@ def test_postgres_reads_are_read_only_and_writes_wait_at_most_the_lock_timeout(p
         holder.join(20)
     assert 4 < waited < 15  # 5 s, like SQLite's busy_timeout
     db.dispose()
+
+
+def test_the_postgres_change_marker_moves_with_writes_only(postgres):
+    """socket_principal reuses a resolved principal while the marker stands still: it must move
+    when any process commits a write, and should stand still while only reads run."""
+    url = postgres.create_database(f"t{next(_names)}")
+    here, elsewhere = Database(url), Database(url)  # two processes' handles
+    with elsewhere.transaction() as conn:
+        conn.execute(text("CREATE TABLE t (n INTEGER)"))
+    before = here.change_marker()
+    assert before is not None
+    for _ in range(3):
+        with here.read() as conn:
+            conn.execute(text("SELECT count(*) FROM t"))
+        with elsewhere.transaction() as conn:  # a write transaction that writes nothing
+            conn.execute(text("SELECT 1"))
+    assert here.change_marker() == before
+    with elsewhere.transaction() as conn:
+        conn.execute(text("INSERT INTO t VALUES (1)"))
+    after = here.change_marker()
+    assert after != before
+    assert here.change_marker() == after
+    here.dispose()
+    elsewhere.dispose()
+
+
+def test_lease_reads_are_reused_only_while_nothing_was_written(db):
+    migrate(db, "teleop", lease.MIGRATIONS)
+    clock = Clock()
+    a, b = _leases(db, clock), _leases(db, clock)
+    opened = []
+    read = db.read
+
+    def counting_read():
+        opened.append(1)
+        return read()
+
+    db.read = counting_read
+    for turn in range(6):  # the lease changes hands through the other process every turn
+        driver, other = (a, b) if turn % 2 == 0 else (b, a)
+        assert not other.holds("bot", f"sid-{turn}")
+        driver.take_over("bot", "ada", f"sid-{turn}")
+        assert other.holds("bot", f"sid-{turn}") and other.driver_connection("bot") == f"sid-{turn}"
+    assert a.holds("bot", "sid-5") and b.holds("bot", "sid-5")  # each process has read the newest
+    opened.clear()
+    for _ in range(20):  # a driver's commands check the unchanged lease: no read transaction
+        assert a.holds("bot", "sid-5") and b.holds("bot", "sid-5")
+    assert opened == []
