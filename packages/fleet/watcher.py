@@ -13,14 +13,16 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor, wait
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from typing import Callable
 
 log = logging.getLogger("dashboard.pkg.fleet")
 IDLE_S = 30.0  # no snapshot asked for this long: stop calling the agents
 STATE_TIMEOUT_S = 1.0
 HEALTH_TIMEOUT_S = 2.0
-CALL_WORKERS = 8  # calls in flight at once (a lab of 20 answers in a few ms each)
+# calls in flight at once: threads that mostly wait; enough that twenty robots that do not answer
+# (each holding one until its timeout) leave room for the others' reads
+CALL_WORKERS = 32
 LIVE_CAMERA_S = 1.0  # a camera frame older than this is not "live" (as the camera package says)
 
 # Rows are sorted with what needs a person first: offline, then e-stopped, then the rest.
@@ -76,6 +78,7 @@ class FleetWatcher:
         self._fresh = threading.Condition()
         self._stop = threading.Event()
         self._pool = ThreadPoolExecutor(max_workers=CALL_WORKERS, thread_name_prefix="fleet call")
+        self._in_flight: dict[tuple[str, str], Future] = {}  # (address, call) -> the read not finished yet
         self._thread: threading.Thread | None = None
 
     # -- life cycle ----------------------------------------------------------------------------
@@ -144,10 +147,20 @@ class FleetWatcher:
 
     def _read_agents(self, links: list) -> None:
         due = time.monotonic() - self.battery_every_s()
-        jobs = [self._pool.submit(self._read_state, link) for link in links]
-        jobs += [self._pool.submit(self._read_battery, link) for link in links
+        jobs = [self._submit(link, "state", self._read_state) for link in links]
+        jobs += [self._submit(link, "health", self._read_battery) for link in links
                  if self._readings[link.address].battery_at <= due]
-        wait(jobs, timeout=STATE_TIMEOUT_S + HEALTH_TIMEOUT_S)
+        wait([job for job in jobs if job is not None], timeout=STATE_TIMEOUT_S + HEALTH_TIMEOUT_S)
+
+    def _submit(self, link, call: str, read) -> Future | None:
+        """One read per robot and call at a time: robots that do not answer must not pile up
+        reads faster than they time out (their rows keep the last known values meanwhile)."""
+        key = (link.address, call)
+        running = self._in_flight.get(key)
+        if running is not None and not running.done():
+            return None
+        self._in_flight[key] = job = self._pool.submit(read, link)
+        return job
 
     def _read_state(self, link) -> None:
         reading = self._readings[link.address]

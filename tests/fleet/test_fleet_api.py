@@ -100,3 +100,12 @@ def test_a_killed_robot_goes_offline_within_a_bound(fleet):
     assert snapshot["robots"][0]["name"] == LONER and snapshot["counts"]["offline"] == 1
     assert sum(r["state"] == "online" for r in snapshot["robots"]) == 19  # the lab goes on
     assert seen < CHANGE_BOUND_S
+
+
+def test_the_route_is_in_the_openapi_document(fleet):
+    doc = requests.get(fleet.url + "/api/openapi.json", timeout=30,
+                       headers={"Authorization": f"Bearer {fleet.tokens['val']}"}).json()
+    op = doc["paths"]["/api/fleet/robots"]["get"]
+    schema = op["responses"]["200"]["content"]["application/json"]["schema"]
+    name = schema["$ref"].rsplit("/", 1)[-1]
+    assert {"seq", "generated_at", "counts", "robots"} <= set(doc["components"]["schemas"][name]["properties"])

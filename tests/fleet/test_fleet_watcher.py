@@ -101,3 +101,4 @@ def test_since_is_when_the_robot_changed():
         assert row["state"] == "offline" and row["since"] >= changed - 0.01 and row["since"] > before
     finally:
         w.stop()
+
