@@ -1,4 +1,4 @@
-// The lab page: the map drawn from its gd1 tiles (SVG, metres), every robot at its live pose
+// The lab page: the map (static/js/mapview.js, shared), every robot at its live pose
 // with heading and trail, status chips, the clicked robot's camera, e-stop-all, the run form
 // and the jobs with their steps. Polls GET /api/autolab/lab (one request at a time).
 (function () {
@@ -10,13 +10,7 @@
   const canRun = d.canRun === "true";
   const api = (m, u, b) => window.dashboard.api(m, u, b);
   const $ = (id) => document.getElementById(id);
-  const COLORS = { floor: "#9aa0a6", grass: "#4c8c46", asphalt: "#555", empty: "#222" };
   const ROBOT_COLORS = ["#1f6feb", "#e8590c", "#9c36b5", "#2b8a3e", "#c92a2a", "#0c8599"];
-  const EDGES = { straight: ["W", "E"], curve_right: ["W", "S"], curve_left: ["W", "N"], "3way_left": ["W", "N", "E"],
-                  "3way_right": ["E", "S", "W"], "4way": ["N", "E", "S", "W"] };
-  const CCW = { E: "N", N: "W", W: "S", S: "E" };
-  const TURNS = { E: 0, N: 1, W: 2, S: 3 };
-  const MID = { N: [0.5, 0], S: [0.5, 1], W: [0, 0.5], E: [1, 0.5] }; // tile-local, y down
 
   let mapKey = null, size = [0, 0], selected = null, selectedJob = null, labBusy = false, lastLab = null;
 
@@ -36,32 +30,7 @@
     if (!map) return;
     const ts = map.tile_size;
     size = [map.cols * ts, map.rows * ts];
-    svg.setAttribute("viewBox", `0 0 ${size[0]} ${size[1]}`);
-    const tiles = el("g", { class: "tiles" }, svg);
-    map.tiles.forEach((row, r) => row.forEach((cell, c) => {
-      const [kind, orient = "E"] = cell.split("/");
-      const x = c * ts, y = r * ts;
-      const road = kind in EDGES;
-      el("rect", { x, y, width: ts, height: ts, fill: road ? "#2b2b2b" : (COLORS[kind] || COLORS.floor),
-                   stroke: "rgba(0,0,0,.15)", "stroke-width": 0.004 }, tiles);
-      if (!road) return;
-      let edges = EDGES[kind].slice();
-      for (let i = 0; i < TURNS[orient]; i++) edges = edges.map((e) => CCW[e]);
-      const p = (e) => [x + MID[e][0] * ts, y + MID[e][1] * ts];
-      const line = { stroke: "#f2c94c", "stroke-width": 0.012, fill: "none", "stroke-dasharray": "0.04 0.03" };
-      if (edges.length === 2) {
-        const [a, b] = edges.map(p);
-        const straight = (edges.includes("N") && edges.includes("S")) || (edges.includes("E") && edges.includes("W"));
-        // a curve: a quarter circle around the tile corner between its two edges
-        const side = { W: x, E: x + ts, N: y, S: y + ts };
-        const cornerX = side[edges.find((e) => e === "W" || e === "E")];
-        const cornerY = side[edges.find((e) => e === "N" || e === "S")];
-        const q = straight ? `L ${b[0]} ${b[1]}` : `Q ${a[0] + b[0] - cornerX} ${a[1] + b[1] - cornerY} ${b[0]} ${b[1]}`;
-        el("path", { d: `M ${a[0]} ${a[1]} ${q}`, ...line }, tiles);
-      } else {
-        for (const e of edges) { const a = p(e); el("path", { d: `M ${a[0]} ${a[1]} L ${x + ts / 2} ${y + ts / 2}`, ...line }, tiles); }
-      }
-    }));
+    window.MapView.draw(svg, map); // the tiles, as the report and the Drive page draw them
     el("g", { id: "trails" }, svg);
     el("g", { id: "bots" }, svg);
   }
