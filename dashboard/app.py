@@ -21,6 +21,7 @@ from .config import Config, ensure_data_dir, load_config, secret_key
 from .paths import STATIC_DIR, TEMPLATES_DIR
 from .state import EXTENSION, DashboardState, state
 from .storage import Database, migrate
+from .storage.shared_secret import shared_secret
 from .storage.schema import CORE_MIGRATIONS
 from .web import errors, rest, security
 from .web.direct_emit import DirectEmitter
@@ -34,16 +35,15 @@ def create_app(config: Config | None = None) -> Flask:
     config = config or load_config()
     ensure_data_dir(config)
     app = Flask("dashboard", template_folder=str(TEMPLATES_DIR), static_folder=str(STATIC_DIR))
+    db = Database(config.effective_database_url)
+    migrate(db, "core", CORE_MIGRATIONS)
+    roles.ensure_builtin_roles(db)
     app.config.update(
-        SECRET_KEY=secret_key(config),
+        SECRET_KEY=_signing_key(config, db),
         MAX_CONTENT_LENGTH=config.max_request_bytes,
         RATELIMIT_STORAGE_URI=config.rate_limit_storage,
         RATELIMIT_HEADERS_ENABLED=True,
     )
-
-    db = Database(config.effective_database_url)
-    migrate(db, "core", CORE_MIGRATIONS)
-    roles.ensure_builtin_roles(db)
 
     registry = _load_packages(config, [r["name"] for r in roles.list_roles(db)])
     st = DashboardState(config=config, db=db, registry=registry, secret_key=app.config["SECRET_KEY"])
@@ -82,6 +82,15 @@ def create_app(config: Config | None = None) -> Flask:
         app.wsgi_app = ProxyFix(app.wsgi_app, x_for=pf.x_for, x_proto=pf.x_proto, x_host=pf.x_host,
                                 x_port=pf.x_port, x_prefix=pf.x_prefix)
     return app
+
+
+def _signing_key(config: Config, db: Database) -> str:
+    """The configured secret_key; else, on a database other processes share, one key kept in
+    it (made by the first process), so a session or embed link signed by one process is valid
+    in all; else the generated file in the data dir."""
+    if config.secret_key or not db.shared:
+        return secret_key(config)
+    return shared_secret(db, "secret_key")
 
 
 def _robots(config: Config, st: DashboardState):

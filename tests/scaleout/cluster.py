@@ -105,14 +105,14 @@ class Cluster:
 PRIMARY_ONLY = ["autolab", "ide"]  # their job runner and services run in the primary process (A)
 
 
-def settings_toml(database_url: str, redis: Redis, agent: AgentProcess, secret_key: str, primary: bool) -> str:
+def settings_toml(database_url: str, redis: Redis, agent: AgentProcess, primary: bool) -> str:
+    """No secret_key: the processes share the one kept in the database."""
     disabled = [] if primary else PRIMARY_ONLY
     return f"""\
 disabled_packages = {disabled!r}
 database_url = "{database_url}"
 message_queue = "{redis.url(0)}"
 rate_limit_storage = "{redis.url(1)}"
-secret_key = "{secret_key}"
 robots = ["{agent.address}"]
 robot_token_file = "{agent.token_file}"
 

@@ -4,7 +4,6 @@ front with sticky upstreams and WebSocket upgrades. Everything is stopped at the
 
 from __future__ import annotations
 
-import secrets
 import shutil
 from concurrent.futures import ThreadPoolExecutor
 
@@ -32,13 +31,13 @@ def cluster(tmp_path_factory):
         started.append(redis)
         agent = AgentProcess(root / "agent", robot=ROBOT)
         started.append(agent)
-        database_url, secret_key = postgres.create_database("dashboard"), secrets.token_hex(32)
+        database_url = postgres.create_database("dashboard")
         folders = []
         for name in ("a", "b"):  # A is the primary
             folder = root / name
             shutil.copytree(RELAY, folder / "packages" / "relay")
             (folder / "settings.toml").write_text(
-                settings_toml(database_url, redis, agent, secret_key, primary=name == "a"))
+                settings_toml(database_url, redis, agent, primary=name == "a"))
             folders.append(folder)
         # both start at once, on an empty database: its schema must be created once
         with ThreadPoolExecutor(2) as pool:

@@ -331,3 +331,25 @@ def test_lease_reads_are_reused_only_while_nothing_was_written(db):
     for _ in range(20):  # a driver's commands check the unchanged lease: no read transaction
         assert a.holds("bot", "sid-5") and b.holds("bot", "sid-5")
     assert opened == []
+
+
+def test_a_shared_secret_is_made_once_for_every_process(url):
+    from dashboard.storage.shared_secret import shared_secret
+
+    handles = [Database(url) for _ in range(4)]
+    migrate(handles[0], "core", CORE_MIGRATIONS)
+    got, start = [], threading.Barrier(4)
+
+    def ask(db):
+        start.wait()
+        got.append(shared_secret(db, "secret_key"))
+
+    threads = [threading.Thread(target=ask, args=(h,)) for h in handles]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    assert len(got) == 4 and len(set(got)) == 1 and len(got[0]) == 64
+    assert shared_secret(handles[1], "other") != got[0]
+    for h in handles:
+        h.dispose()

@@ -29,6 +29,24 @@ def test_both_processes_serve_one_database_through_nginx(cluster):
         assert unauth.status_code == 401
 
 
+def test_a_login_through_a_is_valid_on_b(cluster):
+    """Sessions are signed with the key the processes share (kept in the database)."""
+    from helpers import PASSWORD, csrf_from
+
+    browser = requests.Session()
+    browser.cookies.set("dashboard_node", cluster.route_to(cluster.a))
+    page = browser.get(cluster.url + "/login", timeout=10)
+    resp = browser.post(cluster.url + "/login", timeout=10, allow_redirects=False,
+                        data={"username": "op1", "password": PASSWORD, "csrf_token": csrf_from(page.text)})
+    assert resp.status_code == 302 and resp.headers["X-Upstream"] == f"127.0.0.1:{cluster.a.port}"
+    browser.cookies.set("dashboard_node", cluster.route_to(cluster.b))
+    on_b = browser.get(cluster.url + "/api/robots", timeout=10)
+    assert on_b.status_code == 200 and on_b.headers["X-Upstream"] == f"127.0.0.1:{cluster.b.port}"
+    stranger = requests.get(cluster.url + "/api/robots", timeout=10,
+                            cookies={"dashboard_node": cluster.route_to(cluster.b)})
+    assert stranger.status_code == 401
+
+
 def test_nginx_sticks_a_browser_to_one_process_by_its_cookie(cluster):
     """A browser without the node cookie is given one; with it, every request goes to the same
     process (Socket.IO's long-polling requests must); different cookies spread over both."""
