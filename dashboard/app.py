@@ -98,7 +98,9 @@ def _robots(config: Config, st: DashboardState):
     from .robots.registry import Robots
 
     def changed(link):  # tell every open shell about online/offline (no pose: that would keep telemetry coming)
-        st.socketio.emit("robots", st.robots.statuses(with_pose=False), namespace="/")
+        # this process's links, to this process's clients only: with a message queue a broadcast
+        # would reach every process's clients, and a process going down would show them all offline
+        st.socketio.emit("robots", st.robots.statuses(with_pose=False), namespace="/", ignore_queue=True)
 
     return Robots.from_config(config, on_change=changed)
 

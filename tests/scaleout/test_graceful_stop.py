@@ -33,10 +33,15 @@ def test_sigterm_to_a_frees_its_lease_at_once_and_b_drives(cluster):
         return speed(cluster) > 0.05
 
     assert wait_for(moving, 15, step=0.1), "the robot never moved"
+    shell_on_b = cluster.sio("viewer", "/", via=cluster.b)  # the status bar of a page served by B
+    statuses = []
+    shell_on_b.on("robots", statuses.append, namespace="/")
     cluster.a.proc.send_signal(signal.SIGTERM)
     assert cluster.a.proc.wait(timeout=20) is not None
     assert wait_for(lambda: speed(cluster) == 0.0, 5), "the robot A drove did not stop"
     assert cluster.state(via=cluster.b)["lease"]["holder"] is None  # freed on the way out, not lapsed
+    # A's links closing is A's news: B's pages, whose links stay up, are not told the robot is offline
+    assert all(r["status"] == "online" for status in statuses for r in status), statuses
     other = cluster.sio("op2", "/teleop", via=cluster.b)
     assert call(other, "acquire", {"robot": ROBOT})["ok"]
     resp = requests.get(cluster.url + "/healthz", cookies={"dashboard_node": cluster.route_to(cluster.b)}, timeout=10)
