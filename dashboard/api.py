@@ -58,7 +58,7 @@ def support_snapshot() -> dict:
 
     st = state()
     config = st.config
-    secrets = {st.secret_key}
+    secrets = {st.secret_key, *config.secret_values()}  # the key, passwords in database/Redis URLs
     token_files = [config.robot_token_file, *(link.token_file for link in config.robot_links.values())]
     for token_file in token_files:  # the default robot token and each robot's own
         if token_file and token_file.exists():

@@ -14,9 +14,10 @@ import tempfile
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
+from urllib.parse import urlsplit, urlunsplit
 
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_serializer, field_validator, model_validator
 from pydantic_settings import BaseSettings, InitSettingsSource, SettingsConfigDict
 
 SETTINGS_FILE = "settings.toml"
@@ -117,6 +118,21 @@ class Config(BaseSettings):
             raise ValueError("give a Redis URL: redis://HOST:PORT/DB (rediss:// with TLS)")
         return value
 
+    @field_serializer("database_url", "message_queue", "rate_limit_storage")
+    def _without_password(self, value: str | None) -> str | None:
+        """Shown (``dashboard config``, support bundles) without the password in the URL."""
+        return None if value is None else _hide_password(value)
+
+    def secret_values(self) -> set[str]:
+        """Values to hide wherever configuration is shown: the signing key and the passwords
+        in the URLs of the database, the message queue and the rate limit storage."""
+        values = {self.secret_key} if self.secret_key else set()
+        for url in (self.database_url, self.message_queue, self.rate_limit_storage):
+            password = urlsplit(url).password if url else None
+            if password:
+                values.add(password)
+        return values
+
     @model_validator(mode="after")
     def _robots_are_reachable(self) -> "Config":
         from robot_link.addresses import parse_connect
@@ -146,6 +162,16 @@ class Config(BaseSettings):
     @property
     def effective_packages_dir(self) -> Path:
         return self.packages_dir or self.data_dir / "packages"
+
+
+def _hide_password(url: str) -> str:
+    parts = urlsplit(url)
+    if not parts.password:
+        return url
+    user = parts.username or ""
+    host = parts.hostname or ""
+    port = f":{parts.port}" if parts.port else ""
+    return urlunsplit(parts._replace(netloc=f"{user}:***@{host}{port}"))
 
 
 class ConfigError(Exception):

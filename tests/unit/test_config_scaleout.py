@@ -38,3 +38,16 @@ def test_scale_out_settings_from_the_settings_file(tmp_path):
     config = load_config(tmp_path)
     assert config.effective_database_url == "postgresql+psycopg://u@127.0.0.1/d"
     assert config.message_queue == "redis://127.0.0.1:6379/0"
+
+
+def test_passwords_in_urls_are_not_shown(tmp_path):
+    import json
+
+    config = load_config(tmp_path, database_url="postgresql+psycopg://dash:pg-secret@db.lab:5433/dashboard",
+                         message_queue="redis://:mq-secret@127.0.0.1:6379/0",
+                         rate_limit_storage="redis://127.0.0.1:6379/1")
+    shown = json.dumps(config.model_dump(mode="json"))
+    assert "pg-secret" not in shown and "mq-secret" not in shown
+    assert "postgresql+psycopg://dash:***@db.lab:5433/dashboard" in shown and "redis://:***@127.0.0.1:6379/0" in shown
+    assert config.database_url.endswith("dash:pg-secret@db.lab:5433/dashboard")  # what the dashboard uses
+    assert config.secret_values() == {"pg-secret", "mq-secret"}
