@@ -21,10 +21,10 @@ from werkzeug.routing import BuildError
 from dashboard.api import (ApiBlueprint, ApiModel, Forbidden, allow_framing_from, cross_site_form, current_principal,
                            external_credential, external_url, public)
 
-from .launch import AGS_CLAIM, CLAIM, DEEP_LINKING, DL_CLAIM, LaunchRefused, deep_linking_response
 from . import grants
 from .binding import COOKIE, STORAGE, cookie_name, storage_key, storage_target
 from .exercises import PageKind
+from .launch import AGS_CLAIM, CLAIM, DEEP_LINKING, DL_CLAIM, LaunchRefused, deep_linking_response
 from .tool import CREDENTIAL_TTL_S, DEEP_LINK_TTL_S, LOGIN_TTL_S, WINDOW_CODE_TTL_S, Tool, origin_of
 
 AUTHOR_ROLES = ("#Instructor", "#ContentDeveloper", "#Administrator")
@@ -101,8 +101,8 @@ def _ide_boxes(exercise, grant) -> list[dict]:
 def _exercise_page(tool: Tool, package, launch_id: str, user: str, frame_origins: list[str], window: bool):
     found = tool.store.launch(launch_id)
     exercise = tool.exercise(found["exercise"])
+    grant = grants.ensure(tool.platform(found["platform_id"]), exercise)  # the account's role, up to date
     credential = external_credential(user, CREDENTIAL_TTL_S, f"lti {exercise.id}")
-    grant = grants.ensure(tool.platform(found["platform_id"]), exercise)
     window_code = None if window else tool.store.new_code("window", {"launch": launch_id}, WINDOW_CODE_TTL_S)
     allow_framing_from(frame_origins)
     return render_template(

@@ -64,7 +64,7 @@ def test_viewer_and_operator_cannot_start_or_reach_a_service(gateway):
     assert val.get(gw.url + "/api/ide/services").status_code == 403
     assert val.post(gw.url + "/api/ide/services/echo/start").status_code == 403
     assert op.post(gw.url + "/api/ide/services/echo/start").status_code == 403  # no ide.code
-    assert set(gw.services(op)) == {"desktop", "board"}
+    assert set(gw.services(op)) == {"desktop", "board", "exercise-desktop"}  # the ide.desktop ones (lti's too)
     for s in (val, op):
         assert s.get(gw.url + "/ide/echo/").status_code == 403
         with pytest.raises(websocket.WebSocketBadStatusException) as refused:

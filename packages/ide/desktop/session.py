@@ -13,6 +13,7 @@ import argparse
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -37,6 +38,21 @@ def first_installed(candidates: list[str]) -> str | None:
     return next((path for path in map(shutil.which, candidates) if path), None)
 
 
+def wait_for_display(display: str, timeout_s: float = 15.0) -> bool:
+    """The X server accepts connections (its socket can exist a moment before it does)."""
+    number = display.lstrip(":").split(".")[0]
+    path = f"/tmp/.X11-unix/X{number}"
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+                s.connect(path)
+                return True
+        except OSError:
+            time.sleep(0.1)
+    return False
+
+
 def wanted_tools(args) -> list[str]:
     names = [t for t in (args.tools or "").split(",") if t.strip()]
     if args.tools_file:
@@ -58,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not os.environ.get("DISPLAY"):
         say("DISPLAY is not set")
+        return 2
+    if os.environ["DISPLAY"].startswith(":") and not wait_for_display(os.environ["DISPLAY"]):
+        say(f"the X display {os.environ['DISPLAY']} does not accept connections")
         return 2
     wm = first_installed(WINDOW_MANAGERS)
     if wm is None:

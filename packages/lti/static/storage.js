@@ -24,10 +24,21 @@
   }
   const id = (window.crypto && crypto.randomUUID) ? crypto.randomUUID() : String(Math.random()).slice(2);
   const subject = mode === "put" ? "lti.put_data" : "lti.get_data";
-  const timer = setTimeout(() => fail("The course did not answer the launch check in time."), 10000);
+  const message = { subject, message_id: id, key };
+  if (mode === "put") message.value = value;
+  // The storage frame may still be loading (its page and ours load at once): ask again until it
+  // answers; both requests are idempotent and only the first answer counts.
+  let answered = false;
+  const resend = setInterval(() => frame.postMessage(message, origin), 500);
+  const timer = setTimeout(() => {
+    clearInterval(resend);
+    fail("The course did not answer the launch check in time.");
+  }, 10000);
   window.addEventListener("message", (ev) => {
     const d = ev.data || {};
-    if (ev.origin !== origin || d.message_id !== id || d.subject !== subject + ".response") return;
+    if (answered || ev.origin !== origin || d.message_id !== id || d.subject !== subject + ".response") return;
+    answered = true;
+    clearInterval(resend);
     clearTimeout(timer);
     if (d.error) {
       fail(`The course could not keep the launch check: ${d.error.message || d.error.code}.`);
@@ -41,7 +52,5 @@
       document.getElementById("lti-confirm").submit();
     }
   });
-  const message = { subject, message_id: id, key };
-  if (mode === "put") message.value = value;
   frame.postMessage(message, origin);
 })();
