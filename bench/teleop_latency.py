@@ -4,7 +4,9 @@ backend) -> an rclpy subscriber, p50/p99 over N commands at 20 Hz. Must run insi
 network namespace (DDS): scripts/netns-run .venv/bin/python bench/teleop_latency.py [--server werkzeug]
 
 --server werkzeug serves the dashboard on the development server (`dashboard serve --dev`)
-instead of gunicorn, the default, for the two side by side. N=<commands> in the environment."""
+instead of gunicorn, the default, for the two side by side. --viewers 50 has 50 MJPEG viewers of
+the robot's camera (30 fps) served by the same dashboard while the commands are measured.
+N=<commands> in the environment."""
 
 from __future__ import annotations
 
@@ -38,6 +40,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--server", choices=["gunicorn", "werkzeug"], default="gunicorn",
                     help="the dashboard's server: gunicorn (dashboard serve) or werkzeug (dashboard serve --dev)")
+    ap.add_argument("--viewers", type=int, default=0,
+                    help="MJPEG viewers of the robot's camera served by the same dashboard during the run")
     args = ap.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_STATIC_PEERS", "127.0.0.1")
@@ -106,8 +110,21 @@ def main():
             if node.count_publishers(f"/{ROBOT}/car_cmd_switch_node/cmd") and cam.get_subscription_count():
                 break
             time.sleep(0.1)
+        frames = [0] * args.viewers
+
+        def viewer(k: int):  # reads the camera's MJPEG stream as fast as it comes
+            with requests.get(f"{url}/api/camera/{ROBOT}/front/mjpeg", stream=True, timeout=10,
+                              headers={"Authorization": f"Bearer {token}"}) as resp:
+                for chunk in resp.iter_content(65536):
+                    frames[k] += chunk.count(b"Content-Type: image/jpeg")
+                    if stop.is_set():
+                        return
+
+        for k in range(args.viewers):
+            threading.Thread(target=viewer, args=(k,), daemon=True).start()
         time.sleep(1.5)
         assert client.call("acquire", {"robot": ROBOT}, namespace="/teleop")["ok"]
+        frames_before, t_drive = sum(frames), time.perf_counter()
         sent, held = {}, 0
         # Speed-ups are acceleration-limited by design (a step that arrives just after a control
         # tick is published at the next tick, 20 ms later), so the measured commands slow down
@@ -126,17 +143,21 @@ def main():
             time.sleep(max(0.0, 0.05 - (time.perf_counter() - t)))
         time.sleep(0.5)
         lat = sorted((arrivals[v] - t) * 1000 for v, t in sent.items() if v in arrivals)
+        viewer_fps = (sum(frames) - frames_before) / (time.perf_counter() - t_drive) / max(1, args.viewers)
         client.call("stop", {"robot": ROBOT}, namespace="/teleop")
         client.disconnect()
         stop.set()
         result = {
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": platform.platform(),
-            "server": args.server, "commands": N, "delivered": len(lat), "held": held,
+            "server": args.server, "camera_viewers": args.viewers,
+            "viewer_fps": round(viewer_fps, 1) if args.viewers else None, "commands": N, "delivered": len(lat), "held": held,
             "p50_ms": round(statistics.median(lat), 3), "p99_ms": round(lat[int(0.99 * (len(lat) - 1))], 3),
             "max_ms": round(lat[-1], 3), "over_8ms": sum(1 for x in lat if x > 8),
         }
         print(json.dumps(result))
-        out = ROOT / "bench" / "out" / ("teleop_latency.json" if args.server == "gunicorn" else "teleop_latency-werkzeug.json")
+        name = "teleop_latency" + ("" if args.server == "gunicorn" else "-werkzeug") + \
+            (f"-{args.viewers}viewers" if args.viewers else "")
+        out = ROOT / "bench" / "out" / f"{name}.json"
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=2))
     finally:
