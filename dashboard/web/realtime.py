@@ -49,8 +49,8 @@ def realtime_connections() -> int:
 def socket_principal():
     """The principal of the current Socket.IO event, re-validated at every event, so a
     logout, revocation or expiry takes effect on open sockets at once. What was resolved is
-    reused while nothing was committed to the database since (any process: SQLite's
-    data_version) and for at most a second: a 20 Hz drive stream needs no queries per command."""
+    reused while nothing was committed to the database since (any process: the database's
+    change marker, SQLite's data_version or PostgreSQL's snapshot) and for at most a second: a 20 Hz drive stream needs no queries per command."""
     if "_socket_principal" in g:
         return g._socket_principal
     from ..state import state
