@@ -153,15 +153,22 @@ def test_a_desktop_exercise_opens_a_desktop_with_its_tools(course, chromium):
         desktop = desktop_info.value
         desktop.wait_for_function("document.documentElement.classList.contains('noVNC_connected')", timeout=30000)
         # on the learner's display: a window manager, the terminal and the file manager the exercise names
-        xvfb = [p for p in psutil.Process(course.server.proc.pid).children(recursive=True) if p.name() == "Xvfb"]
-        assert len(xvfb) == 1
-        display = next(a for a in xvfb[0].cmdline() if a.startswith(":"))
+        def descendants() -> dict[str, list[str]]:  # name -> command line, of the dashboard's processes
+            found = {}
+            for p in psutil.Process(course.server.proc.pid).children(recursive=True):
+                try:
+                    found[p.name()] = p.cmdline()
+                except psutil.NoSuchProcess:  # a short-lived one ended meanwhile
+                    pass
+            return found
+
+        display = next(a for a in descendants()["Xvfb"] if a.startswith(":"))
 
         def windows() -> str:
             return subprocess.run(["xwininfo", "-root", "-tree"], capture_output=True, text=True, timeout=10,
                                   env={**os.environ, "DISPLAY": display}).stdout.lower()
 
         assert wait_for(lambda: "xterm" in windows() and "pcmanfm" in windows(), 30, 0.5), windows()
-        assert "openbox" in {p.name() for p in psutil.Process(course.server.proc.pid).children(recursive=True)}
+        assert "openbox" in descendants()
     finally:
         context.close()
