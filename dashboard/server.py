@@ -88,8 +88,11 @@ class _Shutdown:
 
     def __init__(self, app, st):
         self.app, self.st = app, st
-        self._robots_lock = threading.Lock()
+        # re-entrant: a signal handler can run stop_robots on the main thread while that thread
+        # is already in it (a second SIGTERM, SIGINT); the nested call then returns at once
+        self._robots_lock = threading.RLock()
         self._robots_done = False
+        self.terminating = False
         self._rest: threading.Thread | None = None
 
     def stop_robots(self) -> None:
@@ -179,6 +182,9 @@ def _gunicorn_app(config: Config, settings: ServerSettings):
             gunicorn_term = signal.getsignal(signal.SIGTERM)  # the worker's: stop accepting, finish requests
 
             def on_term(signum, frame):
+                if shutdown.terminating:  # a second SIGTERM (from the group and from the master): once is enough
+                    return
+                shutdown.terminating = True
                 shutdown.stop_robots()  # before anything else
                 gunicorn_term(signum, frame)
                 shutdown.end_sessions()

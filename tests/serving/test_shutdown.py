@@ -13,6 +13,7 @@ import socket
 import threading
 import time
 
+import psutil
 import pytest
 import websocket
 from helpers import PASSWORD, cli, wait_for
@@ -80,7 +81,21 @@ def stack(tmp_path):
     agent.stop()
 
 
-def test_sigterm_stops_the_robot_first_and_exits_cleanly_within_the_graceful_timeout(stack):
+def send_sigterm(server, how: str) -> None:
+    if how == "master":  # as docker stop and systemd do
+        os.kill(server.proc.pid, signal.SIGTERM)
+    elif how == "group":  # as `kill -- -PGID` does: the worker gets it from the group and again from the master
+        os.killpg(server.proc.pid, signal.SIGTERM)
+    else:  # the worker's handler is still stopping the robots when the second one comes
+        worker = psutil.Process(server.proc.pid).children()[0].pid
+        os.kill(worker, signal.SIGTERM)
+        time.sleep(0.005)
+        os.kill(worker, signal.SIGTERM)
+        os.kill(server.proc.pid, signal.SIGTERM)
+
+
+@pytest.mark.parametrize("how", ["master", "group", "worker twice"])
+def test_sigterm_stops_the_robot_first_and_exits_cleanly_within_the_graceful_timeout(stack, how):
     agent, server, monitor = stack
     assert monitor.wait_online(10)
     assert cli("users", "add", "ada", "--role", "operator", data_dir=server.data_dir, input=PASSWORD + "\n").returncode == 0
@@ -113,7 +128,7 @@ def test_sigterm_stops_the_robot_first_and_exits_cleanly_within_the_graceful_tim
     time.sleep(0.3)
     assert output() > 0.15
     sent_at = time.monotonic()
-    os.kill(server.proc.pid, signal.SIGTERM)  # the master, as docker stop and systemd do
+    send_sigterm(server, how)
 
     assert wait_for(lambda: output() == 0.0, 2.0, 0.02), "the robot still moves"
     stopped_after = time.monotonic() - sent_at
