@@ -66,6 +66,14 @@ def test_the_page_shows_twenty_robots_the_estopped_first_and_filters(fleet, esto
     expect(cards.first).to_have_attribute("data-robot", estopped)  # what needs a person comes first
     expect(page.locator("#fleet-counts")).to_have_text("20 robots: 19 online, 1 e-stopped, 0 offline")
     expect(page.locator('li.fleet-robot[data-state="online"]')).to_have_count(19)
+    # twenty robots in the top bar's status strip: it stays inside the bar, the user menu in view
+    expect(page.locator("#robot-status .status.robot")).to_have_count(20)
+    bar = page.evaluate("""() => { const b = document.querySelector('header.topbar');
+      const strip = document.querySelector('#robot-status').getBoundingClientRect();
+      const menu = document.querySelector('.user-menu').getBoundingClientRect();
+      return { scroll: b.scrollWidth, client: b.clientWidth, stripRight: strip.right, menuLeft: menu.left,
+               menuRight: menu.right, width: innerWidth, page: document.documentElement.scrollWidth }; }""")
+    assert bar["scroll"] <= bar["client"] and bar["stripRight"] <= bar["menuLeft"] and bar["menuRight"] <= bar["width"], bar
 
     page.fill("#fleet-search", "fleetbot1")  # fleetbot10 ... fleetbot19 (the lab's first is "fleetbot")
     expect(cards).to_have_count(10)
