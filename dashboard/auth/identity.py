@@ -61,8 +61,11 @@ def principal_for_credential(credential: str) -> Principal | None:
         pkg = st.registry.packages.get(link["package"]) if link else None
         if link is None or pkg is None:
             return None
-        # Narrow: only this package's own, non-dangerous permissions, within the link's role.
-        scope = {pkg.permission(p.verb) for p in pkg.manifest.permissions if not p.dangerous}
+        # Narrow: the non-dangerous permissions of this package and of the packages it requires
+        # (the Drive page shows the camera's view), within the link's role.
+        scope = {owner.permission(p.verb)
+                 for owner in [pkg, *(st.registry.packages.get(r) for r in pkg.manifest.requires)] if owner is not None
+                 for p in owner.manifest.permissions if not p.dangerous}
         perms = _intersect(_role_permissions(link["role"]), frozenset(scope), universe) & scope
         return Principal(kind="embed", name=f"embed:{link['id']}", role=link["role"],
                          display_name=f"embed link {link['id']}", permissions=frozenset(perms), embed=link,

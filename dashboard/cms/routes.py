@@ -31,6 +31,14 @@ def _page_examples(embeddable_only: bool = False) -> list:
             if registry.page_available(pkg, page) is None and (page.embeddable or not embeddable_only)]
 
 
+def _page_credential(embed: bool) -> str | None:
+    """The credential an embedded page's own requests must carry: the one it was opened with in
+    its URL (an embed grant, or a course's tab credential), never a session's."""
+    if current_user.kind == "embed" or (embed and current_user.kind == "token"):
+        return request.args.get("grant")
+    return None
+
+
 def _render_page(pkg_id: str, page_id: str, embed: bool):
     st = state()
     found = st.registry.page(pkg_id, page_id)
@@ -49,7 +57,7 @@ def _render_page(pkg_id: str, page_id: str, embed: bool):
     html = render_template(
         template, package=package, page=page, embed=embed,
         layout="embed.html" if embed else "base.html",
-        grant=request.args.get("grant") if current_user.kind == "embed" else None, **extra,
+        grant=_page_credential(embed), **extra,
     )
     return html
 

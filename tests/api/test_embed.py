@@ -93,3 +93,30 @@ def test_partitioned_cookie_over_https(make_app, accounts_for):
     assert "rd_embed=" in cookie and "Secure" in cookie and "SameSite=None" in cookie and "Partitioned" in cookie
     plain = client.get(f"/embed/hello/greeting?grant={link['grant']}")
     assert "rd_embed" not in plain.headers.get("Set-Cookie", "")
+
+
+def test_an_embedded_page_s_grant_covers_the_packages_it_requires(app, accounts):
+    """The Drive page shows the camera's view (teleop requires camera): its grant reads cameras,
+    and still nothing of the packages it does not require, nor anything dangerous."""
+    client = app.test_client()
+    link = client.post("/api/core/embed-links", headers=admin(accounts),
+                       json={"package": "teleop", "page": "drive", "role": "operator"}).json
+    bearer = {"Authorization": f"Bearer {link['grant']}"}
+    anon = app.test_client()
+    assert anon.get("/api/camera/cameras", headers=bearer).status_code == 200
+    assert anon.get("/api/diagnostics/checks", headers=bearer).status_code == 403
+    hello = client.post("/api/core/embed-links", headers=admin(accounts),
+                        json={"package": "hello", "page": "greeting", "role": "operator"}).json
+    assert anon.get("/api/camera/cameras", headers={"Authorization": f"Bearer {hello['grant']}"}).status_code == 403
+
+
+def test_an_embedded_page_opened_with_a_tab_credential_passes_it_to_its_own_requests(app, accounts):
+    """A course's tab credential (an API token) in an embedded page's URL: the page's own API and
+    Socket.IO requests carry it (no cookie in a third-party frame); a full page never echoes one."""
+    anon = app.test_client()
+    token = accounts["operator"]
+    embedded = anon.get(f"/embed/teleop/drive?grant={token}")
+    assert embedded.status_code == 200
+    assert f'data-grant="{token}"' in embedded.get_data(as_text=True)
+    full = anon.get(f"/teleop/drive?grant={token}")
+    assert full.status_code == 200 and token not in full.get_data(as_text=True)
