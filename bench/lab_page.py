@@ -56,6 +56,62 @@ def start(cmd: list[str]) -> subprocess.Popen:
     return proc
 
 
+class LabDashboard:
+    """`robot-agent --lab 3` and a `dashboard serve` linked to its robots, with an operator's API
+    token; ``lab`` is the first Lab snapshot that satisfied ``ready``. Both ended on exit."""
+
+    def __init__(self, prefix: str, fps: int, ready, what: str):
+        self.prefix, self.fps, self.ready, self.what = prefix, fps, ready, what
+        self.agent = self.dashboard = None
+
+    def __enter__(self) -> "LabDashboard":
+        folder = Path(tempfile.mkdtemp(prefix=self.prefix))
+        data = folder / "data"
+        self.agent = start([str(BIN / "robot-agent"), "--lab", "3", "--fps", str(self.fps), "--listen",
+                            f"unix:{folder}/{{robot}}.sock", "--token-file", str(folder / "lab.token"),
+                            "--log-level", "warning"])
+        try:
+            deadline = time.time() + 30
+            while not all((folder / f"{n}.sock").exists() for n in NAMES):
+                if time.time() > deadline or self.agent.poll() is not None:
+                    raise SystemExit("the lab did not start")
+                time.sleep(0.1)
+            cli(data, "users", "add", "benchop", "--role", "operator", stdin=PASSWORD + "\n")
+            self.token = cli(data, "tokens", "create", "--user", "benchop", "--name", "bench").split()[-1]
+            port = free_port()
+            self.url = f"http://127.0.0.1:{port}"
+            self.dashboard = start([str(BIN / "dashboard"), "serve", "--data-dir", str(data), "--port", str(port),
+                                    "--robot", ",".join(f"unix:{folder}/{n}.sock" for n in NAMES),
+                                    "--robot-token-file", str(folder / "lab.token"), "--log-level", "warning"])
+            self.headers = {"Authorization": f"Bearer {self.token}"}
+            self.lab = None
+            deadline = time.time() + 30
+            while time.time() < deadline:
+                try:
+                    self.lab = requests.get(f"{self.url}/api/autolab/lab", headers=self.headers, timeout=2).json()
+                    if all(self.ready(r) for r in self.lab["robots"]):
+                        return self
+                except (requests.RequestException, ValueError, KeyError):  # also while gunicorn's worker starts
+                    pass
+                time.sleep(0.2)
+            raise SystemExit(f"the dashboard does not show the lab's {self.what}: {self.lab}")
+        except BaseException:
+            self.__exit__()
+            raise
+
+    def cameras(self) -> dict[str, str]:
+        return {r["name"]: r["camera"].split("/", 1)[1] for r in self.lab["robots"]}  # "robot/camera"
+
+    def __exit__(self, *exc) -> None:
+        for proc in (self.dashboard, self.agent):
+            if proc is not None and proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGTERM)
+                try:
+                    proc.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+
+
 class MjpegViewer(threading.Thread):
     """Reads one camera's MJPEG stream as fast as it comes and counts its frames."""
 
@@ -77,39 +133,11 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=30)
     ap.add_argument("--poll-ms", type=float, default=100, help="the Lab page's poll period (its default setting)")
     args = ap.parse_args()
-    folder = Path(tempfile.mkdtemp(prefix="lab-page-bench-"))
-    data = folder / "data"
-    agent = start([str(BIN / "robot-agent"), "--lab", "3", "--fps", "30", "--listen", f"unix:{folder}/{{robot}}.sock",
-                   "--token-file", str(folder / "lab.token"), "--log-level", "warning"])
-    dashboard = None
     stop = threading.Event()
-    try:
-        deadline = time.time() + 30
-        while not all((folder / f"{n}.sock").exists() for n in NAMES):
-            if time.time() > deadline or agent.poll() is not None:
-                raise SystemExit("the lab did not start")
-            time.sleep(0.1)
-        cli(data, "users", "add", "benchop", "--role", "operator", stdin=PASSWORD + "\n")
-        token = cli(data, "tokens", "create", "--user", "benchop", "--name", "bench").split()[-1]
-        port = free_port()
-        url = f"http://127.0.0.1:{port}"
-        robots = ",".join(f"unix:{folder}/{n}.sock" for n in NAMES)
-        dashboard = start([str(BIN / "dashboard"), "serve", "--data-dir", str(data), "--port", str(port),
-                           "--robot", robots, "--robot-token-file", str(folder / "lab.token"), "--log-level", "warning"])
-        headers = {"Authorization": f"Bearer {token}"}
-        lab = None
-        deadline = time.time() + 30
-        while time.time() < deadline:
-            try:
-                lab = requests.get(f"{url}/api/autolab/lab", headers=headers, timeout=2).json()
-                if all((r.get("pose") or {}).get("age_s") is not None for r in lab["robots"]):
-                    break
-            except (requests.RequestException, ValueError, KeyError):  # also while gunicorn's worker starts
-                pass
-            time.sleep(0.2)
-        else:
-            raise SystemExit(f"the dashboard does not show the lab's poses: {lab}")
-        cameras = {r["name"]: r["camera"].split("/", 1)[1] for r in lab["robots"]}  # "robot/camera"
+    with LabDashboard("lab-page-bench-", 30, lambda r: (r.get("pose") or {}).get("age_s") is not None,
+                      "poses") as stack:
+        url, headers, cameras = stack.url, stack.headers, stack.cameras()
+        agent, dashboard = stack.agent, stack.dashboard
         viewers = {}
         for name in NAMES:
             viewers[name] = MjpegViewer(f"{url}/api/camera/{name}/{cameras[name]}/mjpeg", headers, stop)
@@ -164,12 +192,7 @@ def main() -> None:
                            "pose_age_ms_median": spread([w["age_ms"][n] for w in windows]),
                            "pose_age_ms_p95": spread([w["age_p95_ms"][n] for w in windows])} for n in NAMES},
         }, indent=2))
-    finally:
         stop.set()
-        for proc in (dashboard, agent):
-            if proc is not None and proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-                proc.wait(timeout=15)
 
 
 if __name__ == "__main__":

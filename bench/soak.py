@@ -22,9 +22,7 @@ import argparse
 import json
 import os
 import platform
-import signal
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -34,7 +32,7 @@ import requests
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
-from lab_page import BIN, PASSWORD, MjpegViewer, cli, free_port, start  # noqa: E402  (the same start-up)
+from lab_page import LabDashboard, MjpegViewer  # noqa: E402  (the same start-up)
 from sim_lab import NAMES  # noqa: E402
 
 DRIVEN = NAMES[0]
@@ -174,38 +172,10 @@ def main() -> None:
     ap.add_argument("--churn", type=float, default=30, help="seconds between a viewer's reconnects")
     ap.add_argument("--plot", type=Path, help="write RSS and CPU over time as an SVG")
     args = ap.parse_args()
-    folder = Path(tempfile.mkdtemp(prefix="soak-bench-"))
-    data = folder / "data"
-    agent = start([str(BIN / "robot-agent"), "--lab", "3", "--fps", "15", "--listen", f"unix:{folder}/{{robot}}.sock",
-                   "--token-file", str(folder / "lab.token"), "--log-level", "warning"])
-    dashboard = None
     stop = threading.Event()
-    try:
-        deadline = time.time() + 30
-        while not all((folder / f"{n}.sock").exists() for n in NAMES):
-            if time.time() > deadline or agent.poll() is not None:
-                raise SystemExit("the lab did not start")
-            time.sleep(0.1)
-        cli(data, "users", "add", "soakop", "--role", "operator", stdin=PASSWORD + "\n")
-        token = cli(data, "tokens", "create", "--user", "soakop", "--name", "soak").split()[-1]
-        port = free_port()
-        url = f"http://127.0.0.1:{port}"
-        dashboard = start([str(BIN / "dashboard"), "serve", "--data-dir", str(data), "--port", str(port),
-                           "--robot", ",".join(f"unix:{folder}/{n}.sock" for n in NAMES),
-                           "--robot-token-file", str(folder / "lab.token"), "--log-level", "warning"])
-        headers = {"Authorization": f"Bearer {token}"}
-        deadline, lab = time.time() + 30, None
-        while time.time() < deadline:
-            try:
-                lab = requests.get(f"{url}/api/autolab/lab", headers=headers, timeout=2).json()
-                if all(r.get("camera") for r in lab["robots"]):
-                    break
-            except (requests.RequestException, ValueError, KeyError):  # also while gunicorn's worker starts
-                pass
-            time.sleep(0.2)
-        else:
-            raise SystemExit(f"the dashboard does not show the lab's cameras: {lab}")
-        cameras = {r["name"]: r["camera"].split("/", 1)[1] for r in lab["robots"]}
+    with LabDashboard("soak-bench-", 15, lambda r: bool(r.get("camera")), "cameras") as stack:
+        url, token, cameras = stack.url, stack.token, stack.cameras()
+        agent, dashboard = stack.agent, stack.dashboard
         load = Load(url, token, cameras, args.churn, stop)
         load.start()
         procs = {"dashboard": psutil.Process(dashboard.pid), "agent": psutil.Process(agent.pid)}
@@ -238,15 +208,6 @@ def main() -> None:
             "cores": psutil.cpu_count(), "load_avg_1m_at_end": round(os.getloadavg()[0], 2),
             "minutes": args.minutes, "warmup_minutes": args.warmup_minutes, "churn_s": args.churn,
             "summary": summary, "load": load.counts, "errors": load.errors, "samples": samples}, indent=1))
-    finally:
-        stop.set()
-        for proc in (dashboard, agent):
-            if proc is not None and proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-                try:
-                    proc.wait(timeout=15)
-                except Exception:  # noqa: BLE001
-                    os.killpg(proc.pid, signal.SIGKILL)
 
 
 if __name__ == "__main__":
