@@ -141,6 +141,12 @@ class Store:
         data["ags"] = json.loads(data["ags"])
         return data
 
+    def learner_platform_ids(self, user: str) -> list[int]:
+        """The platforms whose launches made ``user`` (a learner account is one platform's)."""
+        with self.db.read() as conn:
+            return list(conn.execute(text('SELECT DISTINCT platform_id FROM lti_launches WHERE "user" = :u'),
+                                     {"u": user}).scalars())
+
     def record_grade(self, launch_id: str, score: float | None, error: str | None) -> None:
         with self.db.transaction() as conn:
             conn.execute(text("UPDATE lti_launches SET score = :s, graded_at = :at, grade_error = :e WHERE id = :id"),

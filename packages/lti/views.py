@@ -98,6 +98,18 @@ def _ide_boxes(exercise, grant) -> list[dict]:
     return boxes
 
 
+def _drive_box(package, exercise, grant) -> dict | None:
+    """The embedded Drive page of the exercise's robot (the one it names if linked, else the
+    first linked), for a ``drive`` exercise whose grant lets the learner see it; the page's JS
+    adds the tab's credential to the URL. ``url`` is None while no robot is linked."""
+    if PageKind.drive not in exercise.pages or "teleop.view" not in grant.permissions:
+        return None
+    robots = [link.name for link in package.robots.links] if package.robots else []
+    robot = exercise.robot.name if exercise.robot.name in robots else (robots[0] if robots else None)
+    url = url_for("cms.embed_page", pkg="teleop", page="drive", robot=robot) if robot else None
+    return {"robot": robot, "url": url, "can_drive": "teleop.drive" in grant.permissions}
+
+
 def _exercise_page(tool: Tool, package, launch_id: str, user: str, frame_origins: list[str], window: bool):
     found = tool.store.launch(launch_id)
     exercise = tool.exercise(found["exercise"])
@@ -108,13 +120,36 @@ def _exercise_page(tool: Tool, package, launch_id: str, user: str, frame_origins
     return render_template(
         "lti/exercise.html", package=package, page=None, grant=credential, exercise=exercise, launch=found,
         allowed=sorted(grant.permissions), withheld=sorted(grant.withheld), ide_boxes=_ide_boxes(exercise, grant),
+        drive_box=_drive_box(package, exercise, grant),
         check_url=url_for("lti.run_check", launch_id=launch_id) if exercise.check else None,
         window_url=url_for("lti_mount.open_window", code=window_code) if window_code else None,
         in_window=window)
 
 
+def course_framing(bp: Blueprint, tool: Tool) -> None:
+    """The Drive page a learner's exercise page frames (``/embed/...``, opened with the tab's
+    credential) has the course's page as its top ancestor, and a browser checks frame-ancestors
+    against every ancestor: for an LTI learner's credential, the embedded page may be framed by
+    the learner's course platforms (and this dashboard), not by the installation's embed origins.
+    Runs before the dashboard's own response headers are written (a hook registered later runs
+    first), so the policy it sets is the one sent; the course browser test fails otherwise."""
+
+    @bp.after_app_request
+    def _frame_ancestors_of_the_learners_course(resp):
+        if request.endpoint != "cms.embed_page" or not current_principal.is_authenticated:
+            return resp
+        if current_principal.kind != "token":
+            return resp
+        platforms = [tool.store.platform(pid) for pid in tool.store.learner_platform_ids(current_principal.name)]
+        origins = sorted({o for p in platforms if p is not None for o in tool.frame_origins(p)})
+        if origins:
+            allow_framing_from(origins)
+        return resp
+
+
 def create_mount(tool: Tool, package) -> Blueprint:
     bp = Blueprint("lti_mount", __name__)
+    course_framing(bp, tool)
 
     def refused(reason: str, status: int = 400):
         return _refused(tool, package, reason, status)

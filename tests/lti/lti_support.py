@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 import requests
-from helpers import ROOT
+from helpers import PASSWORD, ROOT, cli
 from lti_platform import Platform
 from servers import LiveServer
 
@@ -76,13 +76,31 @@ class Lti:
         return requests.post(self.platform.tool_launch_url, data=fields, timeout=30, headers=headers)
 
 
-def start_world(tmp_path_factory, platform: Platform, learner_role: str = "viewer", settings: str = ""):
+def create_role(server: LiveServer, name: str, permissions: list[str]) -> None:
+    """A role of the admin's making (as on the roles page), through the real REST API."""
+    done = cli("users", "add", "course-admin", "--role", "admin", data_dir=server.data_dir, input=PASSWORD + "\n")
+    assert done.returncode == 0, done.stderr
+    token = cli("tokens", "create", "--user", "course-admin", data_dir=server.data_dir).stdout.strip().splitlines()[-1]
+    headers = {"Authorization": f"Bearer {token}"}
+    made = requests.post(f"{server.url}/api/core/roles", json={"name": name}, headers=headers, timeout=10)
+    assert made.status_code == 201, made.text
+    put = requests.put(f"{server.url}/api/core/roles/{name}/permissions", json={"permissions": permissions},
+                       headers=headers, timeout=10)
+    assert put.status_code == 200, put.text
+
+
+def start_world(tmp_path_factory, platform: Platform, learner_role: str = "viewer", settings: str = "",
+                server_args: tuple[str, ...] = (), learner_permissions: list[str] | None = None):
+    """A dashboard (``server_args``: e.g. the robots it links) with the test exercises and the
+    platform registered; ``learner_permissions``: ``learner_role`` is first made with them."""
     data_dir = tmp_path_factory.mktemp("lti") / "dashboard"
     shutil.copytree(EXERCISES, data_dir / "package-data" / "lti" / "exercises")
     if settings:
         (data_dir / "settings.toml").write_text(settings)
-    server = LiveServer(data_dir)
+    server = LiveServer(data_dir, *server_args)
     try:
+        if learner_permissions is not None:
+            create_role(server, learner_role, learner_permissions)
         done = dashboard_cli(server, "lti", "add-platform", "--issuer", platform.url, "--client-id", platform.client_id,
                              "--deployment-id", platform.deployment_id, "--auth-login-url", f"{platform.url}/auth",
                              "--auth-token-url", f"{platform.url}/token", "--jwks-url", f"{platform.url}/jwks.json",

@@ -94,7 +94,7 @@ def test_exercise_definitions_name_the_file_and_field_of_an_error(tmp_path):
     with pytest.raises(ExerciseError, match="id 'graded-score' must match the file name 'other'"):
         load_file(renamed)
     found, errors = load_all(ROOT / "packages" / "lti" / "exercises", EXERCISES)
-    assert set(found) == {"drive-a-square", "graded-score", "desktop-tools"}
+    assert set(found) == {"drive-a-square", "graded-score", "desktop-tools", "code-only"}
     assert len(errors) == 1 and errors[0].startswith("bad-field.yaml: pages.1")
     assert found["graded-score"].robot.kind == "sim" and found["graded-score"].robot.sharing == "per_learner"
     assert json_schema()["properties"]["robot"]

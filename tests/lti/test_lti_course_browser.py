@@ -14,8 +14,11 @@ import pytest
 from helpers import ROOT
 from lti_platform import Platform
 from lti_support import start_world
+from servers import AgentProcess
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+ROBOT = "duckiebot"
+LEARNER_PERMISSIONS = ["lti.learn", "ide.view", "ide.code", "ide.desktop", "camera.view", "teleop.view", "teleop.drive"]
 CODE_SERVER = ROOT / ".tools" / "code-server" / "bin" / "code-server"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -25,12 +28,21 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-f
 @pytest.fixture(scope="module")
 def course(tmp_path_factory):
     assert CODE_SERVER.exists(), "code-server is missing: run `make test` (it installs it into .tools/)"
-    # developers may use the IDE: the learners get the exercise's code editor (not driving)
-    world = start_world(tmp_path_factory, Platform(hostname="localhost"), learner_role="developer",
-                        settings=f'[packages.ide]\nrunner = "local"\nprograms = {{ code-server = "{CODE_SERVER}" }}\n')
+    # a simulated robot linked to the dashboard, for the exercises' Drive page
+    agent = AgentProcess(tmp_path_factory.mktemp("agent"), robot=ROBOT)
+    try:
+        # the platform's learners may use the IDE and drive (each exercise's grant is narrower)
+        world = start_world(tmp_path_factory, Platform(hostname="localhost"), learner_role="learner",
+                            learner_permissions=LEARNER_PERMISSIONS,
+                            server_args=("--robot", agent.address, "--robot-token-file", str(agent.token_file)),
+                            settings=f'[packages.ide]\nrunner = "local"\nprograms = {{ code-server = "{CODE_SERVER}" }}\n')
+    except BaseException:
+        agent.stop()
+        raise
     yield world
     world.server.stop()
     world.platform.stop()
+    agent.stop()
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +52,25 @@ def chromium(playwright):
     browser = playwright.chromium.launch(executable_path=CHROMIUM, args=ARGS)
     yield browser
     browser.close()
+
+
+def tool_frame(page, timeout_s: float = 60):
+    """The course page's frame of the tool, once it shows the exercise page (after the login, the
+    platform's authentication and the launch's confirmation). Playwright's locators are first
+    used then: a locator that waited while the frame went through those cross-site navigations
+    (from one site's process to the other's and back) at times never answered, even past its
+    timeout."""
+    import time
+    import urllib.parse
+
+    frame = page.wait_for_selector("#tool").content_frame()
+    deadline = time.time() + timeout_s
+    while urllib.parse.urlsplit(frame.url).path != "/lti/launch/confirm":
+        if time.time() > deadline:
+            pytest.fail(f"the tool's frame stayed on {frame.url}: {frame.evaluate('document.body.innerText')}")
+        page.wait_for_timeout(200)
+    frame.wait_for_load_state("domcontentloaded")
+    return frame
 
 
 def test_a_course_page_launches_the_exercise_in_an_iframe_and_gets_the_grade(course, chromium):
@@ -52,7 +83,7 @@ def test_a_course_page_launches_the_exercise_in_an_iframe_and_gets_the_grade(cou
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto(f"{course.platform.url}/course/graded-score?user=zoe")
         expect(page.get_by_role("heading", name="Course unit: graded-score")).to_be_visible()
-        tool = page.frame_locator("#tool")
+        tool = tool_frame(page)
         expect(tool.get_by_role("heading", name="A graded exercise (test)")).to_be_visible(timeout=15000)
         # the page's Socket.IO connection authenticated with the tab's credential, no cookie
         expect(tool.locator("#connection-status")).to_have_attribute("data-state", "online", timeout=15000)
@@ -83,6 +114,92 @@ def test_a_course_page_launches_the_exercise_in_an_iframe_and_gets_the_grade(cou
         expect(popup.get_by_role("heading", name="A graded exercise (test)")).to_be_visible(timeout=15000)
         expect(popup.locator("#connection-status")).to_have_attribute("data-state", "online", timeout=15000)
         assert errors == []
+    finally:
+        context.close()
+
+
+def learner_credential(tool) -> str:
+    """The tab's credential of the exercise page in the course's frame (its data-grant)."""
+    return tool.locator("body").get_attribute("data-grant")
+
+
+def test_a_drive_exercise_shows_the_camera_and_drives_in_the_exercise_page(course, chromium):
+    import requests
+    from helpers import wait_for
+    from playwright.sync_api import expect
+
+    context = chromium.new_context()
+    errors: list[str] = []
+    try:
+        page = context.new_page()
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(f"{course.platform.url}/course/graded-score?user=dana")
+        tool = tool_frame(page)
+        expect(tool.get_by_role("heading", name="A graded exercise (test)")).to_be_visible(timeout=15000)
+        expect(tool.get_by_role("heading", name="Camera and driving")).to_be_visible()
+        credential = learner_credential(tool)
+        assert credential
+        frame = tool.locator(".lti-drive-frame")
+        src = frame.get_attribute("src")
+        assert f"robot={ROBOT}" in src and f"grant={credential}" in src, src
+        drive = tool.wait_for_selector(".lti-drive-frame").content_frame()
+        # the embedded Drive page's realtime connection authenticated with the tab's credential
+        expect(drive.locator("#connection-status")).to_have_attribute("data-state", "online", timeout=30000)
+        camera = drive.locator("#drive-camera")
+        expect(camera).to_be_visible(timeout=15000)
+        assert wait_for(lambda: camera.evaluate("img => img.complete && img.naturalWidth > 0"), 30, 0.5), \
+            "the camera image got no frame"
+        drive.get_by_role("button", name="Take control").click()
+        expect(drive.get_by_role("button", name="Release")).to_be_visible(timeout=15000)
+
+        def speed() -> float:  # what the robot measures, read as the learner's Drive page does
+            state = requests.get(f"{course.server.url}/api/teleop/{ROBOT}/state", timeout=10,
+                                 headers={"Authorization": f"Bearer {credential}"})
+            assert state.status_code == 200, state.text
+            return abs((state.json().get("measured") or {}).get("v") or 0.0)
+
+        drive.locator("#commanded").click()  # the keyboard's focus in the Drive frame
+        page.keyboard.down("KeyW")
+        try:
+            assert wait_for(lambda: speed() > 0.05, 15, 0.2), "the robot did not move"
+            expect(drive.locator("#acked")).to_contain_text("m/s", timeout=10000)
+        finally:
+            page.keyboard.up("KeyW")
+        assert wait_for(lambda: speed() == 0.0, 15, 0.2), "the robot did not stop when the key was released"
+        drive.get_by_role("button", name="Release").click()
+        assert errors == []
+    finally:
+        context.close()
+
+
+def test_a_code_exercise_has_no_drive_section_and_its_credential_cannot_open_the_drive_page(course, chromium):
+    import requests
+    from playwright.sync_api import expect
+
+    context = chromium.new_context()
+    try:
+        page = context.new_page()
+        page.goto(f"{course.platform.url}/course/code-only?user=cody")
+        tool = tool_frame(page)
+        expect(tool.get_by_role("heading", name="A code exercise (test)")).to_be_visible(timeout=15000)
+        expect(tool.get_by_role("button", name="Start the code editor")).to_be_visible()
+        assert tool.get_by_role("heading", name="Camera and driving").count() == 0
+        assert tool.locator("iframe").count() == 0
+        credential = learner_credential(tool)
+        assert credential
+        resp = requests.get(f"{course.server.url}/embed/teleop/drive", params={"grant": credential, "robot": ROBOT},
+                            timeout=10, allow_redirects=False)
+        assert resp.status_code == 403, resp.status_code
+        resp = requests.get(f"{course.server.url}/api/teleop/{ROBOT}/state", timeout=10,
+                            headers={"Authorization": f"Bearer {credential}"})
+        assert resp.status_code == 403, resp.status_code
+        # the same request with a drive exercise's credential opens the page (the 403 is the grant's)
+        page.goto(f"{course.platform.url}/course/graded-score?user=cody")
+        tool = tool_frame(page)
+        expect(tool.get_by_role("heading", name="A graded exercise (test)")).to_be_visible(timeout=15000)
+        resp = requests.get(f"{course.server.url}/embed/teleop/drive", timeout=10, allow_redirects=False,
+                            params={"grant": learner_credential(tool), "robot": ROBOT})
+        assert resp.status_code == 200 and "drive-camera" in resp.text
     finally:
         context.close()
 
@@ -144,7 +261,7 @@ def test_a_desktop_exercise_opens_a_desktop_with_its_tools(course, chromium):
     try:
         page = context.new_page()
         page.goto(f"{course.platform.url}/course/desktop-tools?user=quinn")
-        tool = page.frame_locator("#tool")
+        tool = tool_frame(page)
         expect(tool.get_by_role("heading", name="A desktop exercise (test)")).to_be_visible(timeout=15000)
         tool.get_by_role("button", name="Start the desktop").click()
         expect(tool.get_by_role("link", name="Open the desktop")).to_be_visible(timeout=60000)

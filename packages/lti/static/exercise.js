@@ -57,3 +57,13 @@ document.querySelectorAll(".lti-ide").forEach((box) => {
     }
   });
 });
+
+// The exercise's Drive page (camera and driving), same-origin in a frame: its URL comes from the
+// server; the tab's credential is added here, so the embedded page's own requests carry it.
+document.querySelectorAll(".lti-drive-frame").forEach((frame) => {
+  "use strict";
+  if (!window.dashboard.grant) return;
+  const url = new URL(frame.dataset.src, window.location.href);
+  url.searchParams.set("grant", window.dashboard.grant);
+  frame.src = url.toString();
+});
