@@ -28,8 +28,9 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-f
 @pytest.fixture(scope="module")
 def course(tmp_path_factory):
     assert CODE_SERVER.exists(), "code-server is missing: run `make test` (it installs it into .tools/)"
-    # a simulated robot linked to the dashboard, for the exercises' Drive page
-    agent = AgentProcess(tmp_path_factory.mktemp("agent"), robot=ROBOT)
+    # a simulated robot linked to the dashboard, for the exercises' Drive page (a few camera
+    # frames a second: enough to see one, less load on a shared machine)
+    agent = AgentProcess(tmp_path_factory.mktemp("agent"), "--fps", "4", robot=ROBOT)
     try:
         # the platform's learners may use the IDE and drive (each exercise's grant is narrower)
         world = start_world(tmp_path_factory, Platform(hostname="localhost"), learner_role="learner",
@@ -56,10 +57,9 @@ def chromium(playwright):
 
 def tool_frame(page, timeout_s: float = 60):
     """The course page's frame of the tool, once it shows the exercise page (after the login, the
-    platform's authentication and the launch's confirmation). Playwright's locators are first
-    used then: a locator that waited while the frame went through those cross-site navigations
-    (from one site's process to the other's and back) at times never answered, even past its
-    timeout."""
+    platform's authentication and the launch's confirmation), or a clear failure naming the page
+    it stayed on: a locator started while the frame was still on its way at times never
+    answered, even past its own timeout."""
     import time
     import urllib.parse
 
@@ -67,7 +67,7 @@ def tool_frame(page, timeout_s: float = 60):
     deadline = time.time() + timeout_s
     while urllib.parse.urlsplit(frame.url).path != "/lti/launch/confirm":
         if time.time() > deadline:
-            pytest.fail(f"the tool's frame stayed on {frame.url}: {frame.evaluate('document.body.innerText')}")
+            pytest.fail(f"the tool's frame stayed on {frame.url}")  # (evaluate would wait for the navigation)
         page.wait_for_timeout(200)
     frame.wait_for_load_state("domcontentloaded")
     return frame

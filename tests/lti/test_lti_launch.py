@@ -60,6 +60,14 @@ def test_the_tab_credential_holds_what_the_exercise_declares_within_the_platform
     assert len({a.rsplit("-", 1)[0] for a in lti.accounts()}) == 1  # one person
 
 
+def test_a_drive_exercise_without_a_linked_robot_says_so(lti):
+    """This dashboard links no robot: the Camera and driving section has no Drive frame, it says why."""
+    resp = lti.launch(lti.authenticate(lti.start_login(user="ivan", exercise="graded-score")))
+    assert resp.status_code == 200
+    assert "Camera and driving" in resp.text and "No robot is connected to this dashboard yet" in resp.text
+    assert "lti-drive-frame" not in resp.text
+
+
 def test_the_learner_account_cannot_log_in_with_a_password(lti):
     lti.launch(lti.authenticate(lti.start_login(user="bob")))
     name = lti.accounts()[0]
