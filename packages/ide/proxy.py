@@ -179,7 +179,10 @@ def forward_websocket(port: int, subpath: str, still_allowed: Callable[[], bool]
         except (simple_websocket.ConnectionClosed, OSError):
             pass
         finally:
-            client.close()
+            try:
+                client.close()
+            except simple_websocket.ConnectionClosed:
+                pass  # the browser closed it first (simple-websocket raises then)
 
     pump = threading.Thread(target=service_to_browser, name="ide-ws", daemon=True)
     pump.start()

@@ -63,11 +63,15 @@ def tool_frame(page, timeout_s: float = 60):
     import time
     import urllib.parse
 
-    frame = page.wait_for_selector("#tool").content_frame()
     deadline = time.time() + timeout_s
-    while urllib.parse.urlsplit(frame.url).path != "/lti/launch/confirm":
+    while True:
+        # asked again each time: a cross-site navigation can move the frame to another renderer
+        # process, and a Frame object held from before may go on reporting its old URL
+        frame = page.wait_for_selector("#tool").content_frame()
+        if frame is not None and urllib.parse.urlsplit(frame.url).path == "/lti/launch/confirm":
+            break
         if time.time() > deadline:
-            pytest.fail(f"the tool's frame stayed on {frame.url}")  # (evaluate would wait for the navigation)
+            pytest.fail(f"the tool's frame stayed on {frame.url if frame else None}")  # (evaluate would wait)
         page.wait_for_timeout(200)
     frame.wait_for_load_state("domcontentloaded")
     return frame
