@@ -37,7 +37,7 @@ def test_frame_age_is_corrected_by_the_clock_offset(robot_app):
     monitor = _monitor(robot_app)
     now = time.time()
     fake = SimpleNamespace(name="skewed", online=True, rtts=[0.002], clock_offset=lambda: 100.0,
-                           description={"cameras": [{"id": "front", "stream": "camera/front"}]},
+                           description={"name": "skewed", "cameras": [{"id": "front", "stream": "camera/front"}]},
                            latest={"camera/front": SimpleNamespace(stamp=now + 100.0 - 0.040, seq=1)},
                            age=lambda stream: 0.04)
     st = robot_app.extensions[EXTENSION]
