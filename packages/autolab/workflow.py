@@ -53,6 +53,7 @@ class Runner:
         self.jobs, self.lab, self._settings, self.lab_config = jobs, lab, settings, lab_config
         self.data_dir = data_dir
         self.confirmations: dict[int, threading.Event] = {}
+        self.logs_before: dict[str, set[Path]] = {}  # robot -> its AIDO session logs when its agent started
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -243,6 +244,9 @@ class Runner:
                     return agent_runner.start(spec, self.lab_config.fifos_for(link), name, folder / f"agent-{name}",
                                               self.settings, f"job-{job_id}")
 
+                for slot in active:  # the endpoint logs each session in a new file: those before are not this episode's
+                    link = assignment[slot.id]
+                    self.logs_before[link.name] = set(_session_logs(self.lab_config.fifos_for(link), link.name))
                 for slot in active:  # the synchronised start: every agent in one go, passive robots parked
                     name = assignment[slot.id].name
                     started[name] = launch(name)
@@ -376,7 +380,7 @@ class Runner:
         return None
 
     def _agent_spoke(self, fifos: Path, robot: str, t0: float) -> bool:
-        log_file = _episode_log(fifos, robot, t0)
+        log_file = _episode_log(fifos, robot, t0, self.logs_before.get(robot, set()))
         return log_file is not None and any(e.get("topic") == "commands" for e in read_envelopes(log_file))
 
     def _keep(self, folder: Path, started: dict, assignment: dict, t0: float, recorder: Recorder,
@@ -389,7 +393,7 @@ class Runner:
                 fifos = self.lab_config.fifos_for(assignment_by_name(assignment, name))
             except HostError:
                 continue
-            log_file = _episode_log(fifos, name, t0)
+            log_file = _episode_log(fifos, name, t0, self.logs_before.get(name, set()))
             if log_file is not None:
                 shutil.copyfile(log_file, folder / f"aido-{name}.cbor")
                 commands += [{"robot": name, **c} for c in aido_commands(folder / f"aido-{name}.cbor", t0)]
@@ -400,7 +404,13 @@ def assignment_by_name(assignment: dict, name: str):
     return next(link for link in assignment.values() if link.name == name)
 
 
-def _episode_log(fifos: Path, robot: str, t0: float) -> Path | None:
-    """The AIDO endpoint's log of the episode that began after ``t0`` on ``robot``."""
-    logs = [p for p in (fifos / "logs").glob(f"{robot}-s*-e*.cbor") if p.stat().st_mtime >= t0 - 0.5]
+def _session_logs(fifos: Path, robot: str) -> list[Path]:
+    return list((fifos / "logs").glob(f"{robot}-s*-e*.cbor"))
+
+
+def _episode_log(fifos: Path, robot: str, t0: float, before: set[Path]) -> Path | None:
+    """The AIDO endpoint's log of the episode that began after ``t0`` on ``robot``: a file that
+    was not there when its agent started (the previous agent's session may still be writing its
+    own, its last words, after ``t0``)."""
+    logs = [p for p in _session_logs(fifos, robot) if p not in before and p.stat().st_mtime >= t0 - 0.5]
     return max(logs, key=lambda p: p.stat().st_mtime) if logs else None
