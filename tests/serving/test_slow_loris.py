@@ -73,7 +73,9 @@ def test_a_slow_loris_does_not_stop_others_being_served(live_server, agent):
             assert jpeg[:2] == b"\xff\xd8"
             served.append((login_s, frame_s))
             time.sleep(0.5)
-        assert loris.sent >= 8 and loris.refused == 0  # the attack went on the whole time
+        # the attack went on the whole time (a byte a second; on a loaded machine its own pace
+        # slips: 7 of 10 in one clean-clone run)
+        assert loris.sent >= 5 and loris.refused == 0
     finally:
         loris.close()
     print(f"{SLOW_CONNECTIONS} slow connections: login page / camera frame in "
