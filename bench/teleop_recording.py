@@ -19,7 +19,6 @@ import argparse
 import json
 import os
 import platform
-import socket
 import subprocess
 import sys
 import tempfile
@@ -35,30 +34,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from dashboard.robots.link import RobotLink  # noqa: E402  (the bench's own view of the camera)
 
+sys.path.insert(0, str(ROOT / "bench"))
+from lab_page import cli, free_port, start  # noqa: E402  (the benches' one way to start things)
+
 BIN = Path(sys.executable).parent
 ROBOT = "duckiebot"
 PASSWORD = "bench-password-1234"
 NS = "/teleop"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def cli(data_dir: Path, *args: str, stdin: str | None = None) -> str:
-    done = subprocess.run([str(BIN / "dashboard"), *args, "--data-dir", str(data_dir)], input=stdin,
-                          capture_output=True, text=True, timeout=60)
-    if done.returncode:
-        raise SystemExit(f"dashboard {' '.join(args)}: {done.stderr}")
-    return done.stdout
-
-
-def start(cmd: list[str]) -> subprocess.Popen:
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()
-    return proc
 
 
 def cpu_seconds(root: psutil.Process) -> float:
