@@ -1,4 +1,5 @@
-"""The core tables (users, roles, sessions, tokens, audit, embed links, key-value metadata)."""
+"""The core tables (users, roles, sessions, tokens, audit, embed links, key-value metadata, the
+admin's package settings)."""
 
 from sqlalchemy import (
     Boolean,
@@ -111,10 +112,34 @@ embed_links = Table(
 )
 
 
+# Tables added after version 1 are in their own MetaData, so that version 1's create_all stays
+# the snapshot of the initial schema.
+added_metadata = MetaData()
+
+# What an admin chose for a package (docs/deploy.md, "Settings of a scaled-out dashboard"):
+# every process on the database reads it; the settings file and environment are the boot-time
+# defaults under it. ``revision`` is the table's change marker: the newest row has the highest.
+package_settings = Table(
+    "package_settings",
+    added_metadata,
+    Column("package", String(64), primary_key=True),
+    Column("settings", Text, nullable=True),  # JSON of the saved values and settings_version; NULL: the file's
+    Column("disabled", Boolean, nullable=False, default=False),  # disabled by an admin, for every process
+    Column("revision", Integer, nullable=False),
+    Column("updated_at", Float, nullable=False),
+    Column("updated_by", String(128), nullable=False, default=""),
+)
+
+
 def _v1_initial(conn: Connection) -> None:
-    # While version 1 is the only step, the table definitions above are its snapshot. When the
-    # schema changes, freeze these definitions inside this step and add version 2 (ALTER ...).
+    # The table definitions of ``metadata`` are version 1's snapshot: a change to one of them
+    # needs a frozen copy here and an ALTER in a new step.
     metadata.create_all(conn)
 
 
-CORE_MIGRATIONS = [Migration(1, "initial schema", _v1_initial)]
+def _v2_package_settings(conn: Connection) -> None:
+    package_settings.create(conn)
+
+
+CORE_MIGRATIONS = [Migration(1, "initial schema", _v1_initial),
+                   Migration(2, "package settings chosen by an admin, shared by every process", _v2_package_settings)]

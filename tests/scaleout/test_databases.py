@@ -81,9 +81,10 @@ def test_two_processes_migrating_an_empty_database_at_once_both_succeed_once(url
                               text=True) for _ in range(4)]
     results = [p.communicate(timeout=120) for p in procs]
     assert all(p.returncode == 0 for p in procs), [err for _, err in results]
-    assert [out.split() for out, _ in results] == [["1", "1"]] * 4
+    newest = CORE_MIGRATIONS[-1].version
+    assert [out.split() for out, _ in results] == [[str(newest), "1"]] * 4
     db = Database(url)
-    assert current_version(db, "core") == 1 and current_version(db, "autolab") == 1
+    assert current_version(db, "core") == newest and current_version(db, "autolab") == 1
     assert {r["name"] for r in roles.list_roles(db)} == set(roles.BUILTIN_ROLES)
     assert roles.permissions_of(db, "viewer") == {"x.view"}  # seeded once, not four times
     db.dispose()

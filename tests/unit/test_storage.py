@@ -18,9 +18,10 @@ from dashboard.storage.schema import CORE_MIGRATIONS
 
 def test_core_schema_migrates_once_and_records_version(tmp_path):
     db = Database(f"sqlite:///{tmp_path / 'd.db'}")
-    assert migrate(db, "core", CORE_MIGRATIONS) == 1
-    assert migrate(db, "core", CORE_MIGRATIONS) == 1
-    assert current_version(db, "core") == 1
+    newest = CORE_MIGRATIONS[-1].version
+    assert migrate(db, "core", CORE_MIGRATIONS) == newest
+    assert migrate(db, "core", CORE_MIGRATIONS) == newest
+    assert current_version(db, "core") == newest
     with db.transaction() as conn:
         assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
         assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
