@@ -131,6 +131,17 @@ package_settings = Table(
 )
 
 
+# The robots an account may see and use (issue 19: a course learner sees their own robot only).
+# No row: every robot (each account made before, and every account made by an admin). ``robots``
+# is a JSON list of robot names; an empty list: none.
+robot_scopes = Table(
+    "robot_scopes",
+    added_metadata,
+    Column("user_id", Integer, ForeignKey(users.c.id, ondelete="CASCADE"), primary_key=True),  # another MetaData's
+    Column("robots", Text, nullable=False),
+)
+
+
 def _v1_initial(conn: Connection) -> None:
     # The table definitions of ``metadata`` are version 1's snapshot: a change to one of them
     # needs a frozen copy here and an ALTER in a new step.
@@ -141,5 +152,10 @@ def _v2_package_settings(conn: Connection) -> None:
     package_settings.create(conn)
 
 
+def _v3_robot_scopes(conn: Connection) -> None:
+    robot_scopes.create(conn)
+
+
 CORE_MIGRATIONS = [Migration(1, "initial schema", _v1_initial),
-                   Migration(2, "package settings chosen by an admin, shared by every process", _v2_package_settings)]
+                   Migration(2, "package settings chosen by an admin, shared by every process", _v2_package_settings),
+                   Migration(3, "robot scopes: accounts limited to some robots", _v3_robot_scopes)]
