@@ -34,6 +34,7 @@ def _load(package: str, name: str):
 
 lease = _load("teleop", "lease")
 autolab_store = _load("autolab", "store")
+lti_store = _load("lti", "store")
 
 
 @pytest.fixture(scope="module")
@@ -136,6 +137,76 @@ class Clock:
 
     def __call__(self):
         return self.now
+
+
+ISSUER = "https://lms.example"
+
+
+def _platform(store, client_id="tool-1"):
+    return store.add_platform(ISSUER, client_id, ["dep-1"], f"{ISSUER}/auth", f"{ISSUER}/token",
+                              f"{ISSUER}/jwks", "learner")
+
+
+def test_lti_tables_keep_a_launch_s_one_time_states_ids_and_times(db):
+    """What one LTI launch stores, in the order a launch does it: the registered platform, the
+    login's state and nonce (used once, within their time), the launch and its grade, and the
+    one-time codes that hand it to a new window."""
+    from sqlalchemy.exc import IntegrityError
+
+    assert migrate(db, "lti", lti_store.MIGRATIONS) == len(lti_store.MIGRATIONS)
+    clock = Clock()
+    clock.now += 0.123456  # a UNIX time needs 8 bytes: PostgreSQL's REAL would round it by minutes
+    store = lti_store.Store(db, clock=clock)
+    first, second = _platform(store), _platform(store, "tool-2")
+    assert second["id"] == first["id"] + 1 and first["created_at"] == clock.now
+    assert first["deployment_ids"] == ["dep-1"] and [p["client_id"] for p in store.platforms_of(ISSUER)] == \
+        ["tool-1", "tool-2"]
+    with pytest.raises(IntegrityError):
+        _platform(store)  # one registration per issuer and client id
+    assert store.update_platform(first["id"], learner_role="tutor")["learner_role"] == "tutor"
+
+    state, nonce = store.new_login(first["id"], 300, "storage", {"login_hint": "42"})
+    late, _ = store.new_login(first["id"], 60, "cookie", {})
+    login = store.use_login(state)
+    assert (login["platform_id"], login["nonce"], login["binding"], login["params"]) == \
+        (first["id"], nonce, "storage", {"login_hint": "42"})
+    assert store.use_login(state) is None  # a replayed state
+    with pytest.raises(IntegrityError):  # a nonce is never given to two logins
+        with db.transaction() as conn:
+            conn.execute(text("INSERT INTO lti_logins (state, nonce, platform_id, expires_at) "
+                              "VALUES ('other', :n, :p, :e)"), {"n": nonce, "p": first["id"], "e": clock.now + 60})
+    clock.now += 60.5
+    assert store.use_login(late) is None  # expired half a second ago
+
+    launch_id = store.add_launch(first["id"], "lti-ada", "sub-7", "drive", {"lineitem": f"{ISSUER}/li/1"})
+    store.add_launch(second["id"], "lti-bob", "sub-8", "drive", {})
+    found = store.launch(launch_id)
+    assert (found["user"], found["sub"], found["exercise"], found["ags"], found["created_at"]) == \
+        ("lti-ada", "sub-7", "drive", {"lineitem": f"{ISSUER}/li/1"}, clock.now)
+    assert store.learner_platform_ids("lti-ada") == [first["id"]]
+    store.record_grade(launch_id, 0.75, None)
+    assert (store.launch(launch_id)["score"], store.launch(launch_id)["graded_at"]) == (0.75, clock.now)
+    assert store.launch("nope") is None
+
+    code = store.new_code("window", {"launch": launch_id}, 30)
+    assert store.use_code(code, "deep_link") is None  # a code of another kind
+    assert store.use_code(code, "window") == {"launch": launch_id}
+    assert store.use_code(code, "window") is None  # used once
+    expired = store.new_code("window", {}, 30)
+    clock.now += 30.5
+    assert store.use_code(expired, "window") is None
+    assert store.remove_platform(second["id"]) and not store.remove_platform(second["id"])
+    assert [p["id"] for p in store.platforms()] == [first["id"]]
+
+
+def test_lti_launches_written_before_the_user_column_was_renamed_are_kept(db):
+    migrate(db, "lti", lti_store.MIGRATIONS[:2])  # an installation of before the rename
+    with db.transaction() as conn:
+        conn.execute(text('INSERT INTO lti_launches (id, platform_id, "user", sub, exercise, created_at) '
+                          "VALUES ('l1', 1, 'lti-ada', 's', 'drive', 1.5)"))
+    assert migrate(db, "lti", lti_store.MIGRATIONS) == 3
+    store = lti_store.Store(db)
+    assert store.launch("l1")["user"] == "lti-ada" and store.learner_platform_ids("lti-ada") == [1]
 
 
 def _leases(db, clock, timeout=30.0):
@@ -242,11 +313,7 @@ def full_app_on_postgres(postgres, tmp_path_factory):
     st.db.dispose()
 
 
-@pytest.mark.parametrize("package", [
-    pytest.param(p, marks=pytest.mark.xfail(strict=True, reason=(
-        "packages/lti/store.py is SQLite-only: AUTOINCREMENT, a column named user (reserved in "
-        "PostgreSQL), REAL times, lastrowid; its owner is told (issue 18 point 3)"))) if p == "lti" else p
-    for p in BUNDLED])
+@pytest.mark.parametrize("package", BUNDLED)
 def test_every_bundled_package_migrates_and_starts_on_postgresql(full_app_on_postgres, package):
     pkg = full_app_on_postgres.registry.packages[package]
     assert pkg.state == "active", pkg.describe()
