@@ -102,6 +102,57 @@ def external_account(name: str, role: str, display_name: str = "") -> dict:
     return admin.accounts.change_user(None, name, role=role, display_name=display_name)
 
 
+def external_robot_scope(name: str, robots: list[str] | None) -> None:
+    """Limit an external account to ``robots`` (robot names; ``[]``: none), or lift the limit
+    (None): its sessions, credentials and pages then see and reach only those robots, anywhere
+    (``Package.robots`` applies it: another robot is "not found"). An account made by an admin
+    is never limited this way (Forbidden)."""
+    from .auth import users
+    from .state import state
+
+    db = state().db
+    if users.get_user(db, name) is None or not users.is_external(db, name):
+        raise Forbidden(f"{name!r} is not an external account")
+    wanted = None if robots is None else frozenset(robots)
+    if users.robot_scope(db, name) == wanted:
+        return  # the launch of a learner who came before: no write
+    try:
+        users.set_robot_scope(db, name, robots)
+    except users.UserError as exc:
+        raise Invalid(str(exc), code="invalid_robot_scope") from exc
+    admin.accounts.record(None, "robot_scope", name, robots=None if robots is None else sorted(wanted))
+
+
+def attach_robot(address: str, token: str) -> Robot:
+    """Link this dashboard to a robot agent a package started itself (``unix:PATH`` or
+    ``tcp:HOST:PORT``, with its link token), until ``detach_robot``: the shell, the fleet and
+    every package see it like a configured robot (within each principal's robot scope). It
+    connects in the background; its ``name`` is its address until it answers. Not kept across
+    restarts, and known to this dashboard process only."""
+    from .state import state
+
+    robots = state().robots
+    if robots is None:
+        raise Unavailable("this dashboard links no robots here (a command line?)")
+    if not isinstance(token, str) or len(token) < 16:
+        raise Invalid("a robot link token has at least 16 characters")
+    try:
+        return robots.connect(address, token)
+    except ValueError as exc:  # a malformed address, or one linked already
+        raise Invalid(str(exc), code="invalid_robot_address") from exc
+    except RuntimeError as exc:  # the dashboard is stopping
+        raise Unavailable(str(exc)) from exc
+
+
+def detach_robot(robot: Robot) -> bool:
+    """End the link ``attach_robot`` made (the agent stops its robot when its link closes);
+    False if it was not linked."""
+    from .state import state
+
+    robots = state().robots
+    return robots is not None and robots.remove(robot)
+
+
 def external_credential(name: str, ttl_s: float, label: str = "") -> str:
     """A short-lived bearer credential (an API token with the account's role) for an external
     account only, for one browser tab of that person: it is never put in a cookie."""
@@ -139,7 +190,8 @@ __all__ = [
     "AccessDenied", "ApiBlueprint", "ApiError", "ApiModel", "BinaryEvent", "Channel", "Conflict", "CoreSettings",
     "DomainError", "Forbidden", "Invalid", "LinkError", "Migration", "NotFound", "Package", "PackageError",
     "PackageNamespace", "RateLimited", "Robot", "TokenBucket", "Unavailable", "__version__", "admin", "allow_framing_from", "audit",
-    "check", "client_socket", "cross_site_form", "current_principal", "direct_channel", "external_account", "external_credential", "external_url", "hookimpl", "not_found", "public",
+    "attach_robot", "check", "client_socket", "cross_site_form", "current_principal", "detach_robot",
+    "direct_channel", "external_account", "external_robot_scope", "external_credential", "external_url", "hookimpl", "not_found", "public",
     "realtime_connections", "require", "require_dynamic", "same_origin_only", "served_directly", "server_health",
     "socket_error", "socket_principal", "still_valid", "support_snapshot", "maps",
 ]

@@ -26,6 +26,7 @@ from .storage.schema import CORE_MIGRATIONS
 from .web import errors, rest, security
 from .web.direct_emit import DirectEmitter
 from .web.realtime import CoreNamespace, make_socketio, same_origin_or_embed
+from .web.robot_status import EXTENSION as ROBOT_STATUS
 from .web.shell import create_meta_api, create_shell_blueprint
 
 log = logging.getLogger("dashboard")
@@ -64,7 +65,7 @@ def create_app(config: Config | None = None) -> Flask:
     app.register_blueprint(cms_blueprint)
     st.socketio.on_namespace(CoreNamespace())
 
-    st.robots = _robots(config, st)
+    st.robots, app.extensions[ROBOT_STATUS] = _robots(config, st)
     with app.app_context():  # hooks may use the package's services (db, robots, settings)
         _mount_packages(app, st)
     rest.limit_per_principal(app, st.limiter, lambda: st.core_settings().api_requests_per_minute)
@@ -93,16 +94,17 @@ def _signing_key(config: Config, db: Database) -> str:
     return shared_secret(db, "secret_key")
 
 
-def _robots(config: Config, st: DashboardState):
-    """Links to the configured robot agents; they connect in the background once started."""
+def _robots(config: Config, st: DashboardState) -> tuple:
+    """Links to the configured robot agents (they connect in the background once started), and
+    what tells the open shells of their changes."""
     from .robots.registry import Robots
+    from .web.robot_status import RobotStatusPush
 
-    def changed(link):  # tell every open shell about online/offline (no pose: that would keep telemetry coming)
-        # this process's links, to this process's clients only: with a message queue a broadcast
-        # would reach every process's clients, and a process going down would show them all offline
-        st.socketio.emit("robots", st.robots.statuses(with_pose=False), namespace="/", ignore_queue=True)
+    def changed(link):  # tell the open shells about online/offline (no pose: that would keep telemetry coming)
+        pushes.push(st.robots.statuses(with_pose=False))  # each shell the robots it may see
 
-    return Robots.from_config(config, on_change=changed)
+    pushes = RobotStatusPush(st.socketio)
+    return Robots.from_config(config, on_change=changed), pushes
 
 
 def _load_packages(config: Config, known_roles: list[str]) -> Registry:
@@ -158,6 +160,8 @@ def _shell_context() -> dict:
         "version": __version__,
         "site_name": st.core_settings().site_name,
         "menu": st.registry.menu_for(current_user, url_for),
-        "robots": st.robots.statuses(with_pose=False) if current_user.is_authenticated else [],  # the bar shows no pose
+        # the bar shows no pose, and only the robots the user may see
+        "robots": st.robots.for_principal(current_user).statuses(with_pose=False) if current_user.is_authenticated
+        else [],
         "current_user": current_user,
     }

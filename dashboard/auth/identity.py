@@ -8,6 +8,7 @@ from flask import g, request
 from flask_login import LoginManager
 
 from . import embed_links, roles, sessions, tokens
+from .users import parse_scope
 from .principal import Anonymous, Principal
 
 login_manager = LoginManager()
@@ -42,7 +43,7 @@ def principal_for_session(sid: str) -> Principal | None:
     return Principal(
         kind="session", name=row["name"], role=row["role"], display_name=row["display_name"],
         permissions=_role_permissions(row["role"]), user_id=row["user_id"], session_id=sid,
-        auth_at=row["auth_at"],
+        auth_at=row["auth_at"], robots=parse_scope(row["user_robots"]),
     )
 
 
@@ -55,7 +56,8 @@ def principal_for_credential(credential: str) -> Principal | None:
             return None
         perms = _intersect(_role_permissions(row["role"]), _role_permissions(row["user_role"]), universe)
         return Principal(kind="token", name=row["user"], role=row["role"], display_name=row["display_name"],
-                         permissions=perms, user_id=row["user_id"], token_id=row["id"], credential=credential)
+                         permissions=perms, user_id=row["user_id"], token_id=row["id"], credential=credential,
+                         robots=parse_scope(row["user_robots"]))
     if credential.startswith(embed_links.PREFIX):
         link = embed_links.resolve(st.db, st.secret_key, credential)
         pkg = st.registry.packages.get(link["package"]) if link else None

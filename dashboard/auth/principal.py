@@ -22,6 +22,9 @@ class Principal(UserMixin):
     token_id: str | None = None
     embed: dict | None = None  # the embed link (package, page) an embed principal is limited to
     credential: str | None = field(default=None, repr=False)  # token or grant, to re-check streams
+    # The robots this principal may see and use (its account's robot scope); None: every robot.
+    # Package.robots applies it (dashboard/robots/registry.py), so a robot outside is "not found".
+    robots: frozenset[str] | None = None
 
     def get_id(self) -> str | None:  # Flask-Login keeps this in the session cookie
         return self.session_id
@@ -40,6 +43,7 @@ class Anonymous(AnonymousUserMixin):
     role = None
     label = "anonymous"
     permissions: frozenset[str] = frozenset()
+    robots = None  # no scope of its own: anonymous requests reach no robot route (permissions)
 
     def can(self, permission: str) -> bool:
         return False

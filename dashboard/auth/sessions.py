@@ -9,7 +9,7 @@ from sqlalchemy import bindparam, select, update
 
 from ..storage import Database
 from ..storage.database import now
-from ..storage.schema import sessions, users
+from ..storage.schema import robot_scopes, sessions, users
 
 
 def create(db: Database, user_id: int, lifetime_s: float, ip: str = "") -> str:
@@ -24,8 +24,10 @@ def create(db: Database, user_id: int, lifetime_s: float, ip: str = "") -> str:
 
 
 _BY_ID = (  # built once: every request and event of a logged-in user loads its session
-    select(sessions, users.c.name, users.c.display_name, users.c.role)
+    select(sessions, users.c.name, users.c.display_name, users.c.role,
+           robot_scopes.c.robots.label("user_robots"))  # the user's robot scope (NULL: every robot)
     .join(users, users.c.id == sessions.c.user_id)
+    .outerjoin(robot_scopes, robot_scopes.c.user_id == users.c.id)
     .where(sessions.c.id == bindparam("sid"))
 )
 

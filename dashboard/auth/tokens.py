@@ -12,14 +12,16 @@ from sqlalchemy import bindparam, select, update
 
 from ..storage import Database
 from ..storage.database import now
-from ..storage.schema import api_tokens, users
+from ..storage.schema import api_tokens, robot_scopes, users
 from . import roles
 
 PREFIX = "rdt_"
 # Built once: every request and event with a token resolves it, and building is half the cost.
 _BY_ID = (
-    select(api_tokens, users.c.name.label("user"), users.c.display_name, users.c.role.label("user_role"))
+    select(api_tokens, users.c.name.label("user"), users.c.display_name, users.c.role.label("user_role"),
+           robot_scopes.c.robots.label("user_robots"))  # the owner's robot scope (NULL: every robot)
     .join(users, users.c.id == api_tokens.c.user_id)
+    .outerjoin(robot_scopes, robot_scopes.c.user_id == users.c.id)
     .where(api_tokens.c.id == bindparam("token_id"))
 )
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 from typing import Any
 
@@ -9,7 +10,7 @@ from sqlalchemy import delete, func, insert, select, update
 
 from ..storage import Database
 from ..storage.database import now
-from ..storage.schema import sessions, users
+from ..storage.schema import robot_scopes, sessions, users
 from . import passwords, roles
 
 USER_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
@@ -138,6 +139,7 @@ def remove_user(db: Database, name: str) -> None:
     if user["role"] == roles.ADMIN and count_admins(db) <= 1:
         raise UserError("cannot remove the last admin")
     with db.transaction() as conn:
+        conn.execute(delete(robot_scopes).where(robot_scopes.c.user_id == user["id"]))  # a later id gets none
         conn.execute(delete(users).where(users.c.id == user["id"]))
 
 
@@ -154,3 +156,40 @@ def is_external(db: Database, name: str) -> bool:
     with db.transaction() as conn:
         found = conn.execute(select(users.c.password_hash).where(users.c.name == name)).first()
     return found is not None and found[0] == NO_PASSWORD
+
+
+# -- robot scopes: the robots an account may see and use (None: every robot) -------------------
+ROBOT_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.:/-]{0,127}$")  # a link's name, or its address before it answers
+MAX_SCOPE = 64
+
+
+def parse_scope(stored: str | None) -> frozenset[str] | None:
+    """A stored scope (the JSON list of ``robot_scopes.robots``) as a set; no row: None."""
+    if stored is None:
+        return None
+    try:
+        names = json.loads(stored)
+    except ValueError:
+        return frozenset()  # unreadable: no robot, never every robot
+    return frozenset(n for n in names if isinstance(n, str)) if isinstance(names, list) else frozenset()
+
+
+def robot_scope(db: Database, name: str) -> frozenset[str] | None:
+    user = _require(db, name)
+    with db.read() as conn:
+        row = conn.execute(select(robot_scopes.c.robots).where(robot_scopes.c.user_id == user["id"])).first()
+    return parse_scope(row[0] if row else None)
+
+
+def set_robot_scope(db: Database, name: str, robots: list[str] | None) -> frozenset[str] | None:
+    """Limit the account to ``robots`` (names; an empty list: none), or lift the limit (None)."""
+    user = _require(db, name)
+    if robots is not None:
+        robots = sorted(set(robots))
+        if len(robots) > MAX_SCOPE or not all(isinstance(r, str) and ROBOT_NAME.match(r) for r in robots):
+            raise UserError(f"a robot scope is at most {MAX_SCOPE} robot names")
+    with db.transaction() as conn:
+        conn.execute(delete(robot_scopes).where(robot_scopes.c.user_id == user["id"]))
+        if robots is not None:
+            conn.execute(insert(robot_scopes).values(user_id=user["id"], robots=json.dumps(robots)))
+    return None if robots is None else frozenset(robots)

@@ -7,7 +7,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
-from flask import Blueprint, url_for
+from flask import Blueprint, has_request_context, url_for
 from pydantic import BaseModel
 
 from .manifest import Manifest
@@ -21,6 +21,19 @@ SETTINGS_VERSION_KEY = "settings_version"  # stored beside a package's values in
 
 class PackageError(Exception):
     pass
+
+
+def _asking():
+    """The principal of this request or Socket.IO event."""
+    from flask_login import current_user
+
+    from ..auth.permissions import in_socketio_event
+
+    if in_socketio_event():
+        from ..web.realtime import socket_principal
+
+        return socket_principal()
+    return current_user
 
 
 class Package:
@@ -91,10 +104,16 @@ class Package:
     @property
     def robots(self):
         """The robots this dashboard is linked to: ``.links``, ``.get(name)`` and
-        ``.statuses()``; each link is a ``dashboard.api.Robot``."""
+        ``.statuses()``; each link is a ``dashboard.api.Robot``. Inside a request or a Socket.IO
+        event, only the robots the asking principal may see (its robot scope): the one place
+        that scope is applied, so a robot outside it is "not found" on every page, REST route
+        and event. Background threads (no request) see every robot."""
         from ..state import state
 
-        return state().robots
+        robots = state().robots
+        if robots is None or not has_request_context():
+            return robots
+        return robots.for_principal(_asking())
 
     @property
     def data_dir(self) -> Path:

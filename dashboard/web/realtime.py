@@ -159,6 +159,18 @@ class CoreNamespace(PackageNamespace):
     def __init__(self):
         super().__init__("/")
 
+    def connected(self, principal) -> None:  # the robots it may see come pushed (robot_status.py)
+        from .robot_status import of_app
+
+        if (pushes := of_app()) is not None:
+            pushes.joined(principal)
+
+    def disconnected(self) -> None:
+        from .robot_status import of_app
+
+        if (pushes := of_app()) is not None:
+            pushes.left()
+
     @require("core.view")
     def on_ping(self, data=None):
         return {"ok": True, "t": time.time(), "echo": data if isinstance(data, (int, float, str)) else None}

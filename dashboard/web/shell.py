@@ -205,7 +205,7 @@ def create_meta_api() -> ApiBlueprint:
     @api.get("/api/robots", permission="core.view", response=list[RobotInfo],
              summary="The robots this dashboard knows, with their link status")
     def robots():
-        return state().robots.statuses()
+        return state().robots.for_principal(current_user).statuses()  # those the caller may see
 
     @api.get("/api/alerts", permission="core.view", response=list[Alert],
              summary="What the caller should be warned about on every page (packages' dashboard_alerts)")
