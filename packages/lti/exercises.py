@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 EXERCISE_ID = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
 
@@ -31,9 +31,23 @@ DesktopTool = Literal["terminal", "file-manager", "rviz"]  # the names packages/
 
 class RobotSpec(Strict):
     kind: Literal["sim", "real"] = Field("sim", description="a simulated robot (default) or a real one")
-    sharing: Literal["per_learner", "shared"] = Field(
-        "per_learner", description="each learner gets their own instance, or all share one and take turns driving")
-    name: str | None = Field(None, description="the robot to use when shared or real (a linked robot's name)")
+    sharing: Literal["per_learner", "shared"] | None = Field(
+        None, description="per_learner (the default for sim): each learner gets a simulated robot of their own, "
+                          "that no other learner sees; shared (always for real): every learner of the exercise "
+                          "sees one linked robot and one browser tab at a time drives it")
+    name: str | None = Field(None, description="the linked robot a shared exercise uses (needed for a real "
+                                               "one; a shared sim without it: the first linked robot)")
+
+    @model_validator(mode="after")
+    def _sharing(self) -> "RobotSpec":
+        if self.kind == "real":
+            if self.sharing == "per_learner":
+                raise ValueError("a real robot is shared: one learner drives at a time (sharing: shared)")
+            if not self.name:
+                raise ValueError("a real robot needs the name of the linked robot (name: ...)")
+        if self.sharing is None:
+            self.sharing = "per_learner" if self.kind == "sim" else "shared"
+        return self
 
 
 class CommandCheck(Strict):

@@ -18,13 +18,14 @@ from flask import Blueprint, current_app, jsonify, make_response, redirect, rend
 from pydantic import Field
 from werkzeug.routing import BuildError
 
-from dashboard.api import (ApiBlueprint, ApiModel, Forbidden, allow_framing_from, cross_site_form, current_principal,
-                           external_credential, external_url, public)
+from dashboard.api import (ApiBlueprint, ApiModel, Forbidden, NotFound, allow_framing_from, cross_site_form,
+                           current_principal, external_credential, external_robot_scope, external_url, public)
 
-from . import grants
+from . import exercise_robot, grants
 from .binding import COOKIE, STORAGE, cookie_name, storage_key, storage_target
 from .exercises import PageKind
 from .launch import AGS_CLAIM, CLAIM, DEEP_LINKING, DL_CLAIM, LaunchRefused, deep_linking_response
+from .learner_robots import LearnerRobots
 from .tool import CREDENTIAL_TTL_S, DEEP_LINK_TTL_S, LOGIN_TTL_S, WINDOW_CODE_TTL_S, Tool, origin_of
 
 AUTHOR_ROLES = ("#Instructor", "#ContentDeveloper", "#Administrator")
@@ -98,29 +99,37 @@ def _ide_boxes(exercise, grant) -> list[dict]:
     return boxes
 
 
-def _drive_box(package, exercise, grant) -> dict | None:
-    """The embedded Drive page of the exercise's robot (the one it names if linked, else the
-    first linked), for a ``drive`` exercise whose grant lets the learner see it; the page's JS
-    adds the tab's credential to the URL. ``url`` is None while no robot is linked."""
-    if PageKind.drive not in exercise.pages or "teleop.view" not in grant.permissions:
+def _drive_box(package, learners: LearnerRobots, exercise, grant, user: str) -> dict | None:
+    """The learner's robot, and the embedded Drive page of it for a ``drive`` exercise whose
+    grant lets the learner see it (the page's JS adds the tab's credential to the URL; ``url``
+    is None, with the reason in ``problem``, while there is no robot). The learner's account is
+    limited to that robot (deny by default: an exercise without one, to none), before any
+    credential of the page exists."""
+    choice = exercise_robot.choose(package, learners, exercise, user, grant.permissions)
+    external_robot_scope(user, list(choice.scope))
+    if choice.shown is None:
         return None
-    robots = [link.name for link in package.robots.links] if package.robots else []
-    robot = exercise.robot.name if exercise.robot.name in robots else (robots[0] if robots else None)
-    url = url_for("cms.embed_page", pkg="teleop", page="drive", robot=robot) if robot else None
-    return {"robot": robot, "url": url, "can_drive": "teleop.drive" in grant.permissions}
+    url = url_for("cms.embed_page", pkg="teleop", page="drive", robot=choice.robot) if choice.robot else None
+    return {"robot": choice.robot, "url": url, "can_drive": "teleop.drive" in grant.permissions,
+            "problem": choice.problem, "shared": choice.shown == "shared"}
 
 
-def _exercise_page(tool: Tool, package, launch_id: str, user: str, frame_origins: list[str], window: bool):
+def _exercise_page(tool: Tool, package, learners: LearnerRobots, launch_id: str, user: str,
+                   frame_origins: list[str], window: bool):
     found = tool.store.launch(launch_id)
     exercise = tool.exercise(found["exercise"])
     grant = grants.ensure(tool.platform(found["platform_id"]), exercise)  # the account's role, up to date
+    drive_box = _drive_box(package, learners, exercise, grant, user)  # the account's robot scope first
     credential = external_credential(user, CREDENTIAL_TTL_S, f"lti {exercise.id}")
     window_code = None if window else tool.store.new_code("window", {"launch": launch_id}, WINDOW_CODE_TTL_S)
     allow_framing_from(frame_origins)
     return render_template(
         "lti/exercise.html", package=package, page=None, grant=credential, exercise=exercise, launch=found,
         allowed=sorted(grant.permissions), withheld=sorted(grant.withheld), ide_boxes=_ide_boxes(exercise, grant),
-        drive_box=_drive_box(package, exercise, grant),
+        drive_box=drive_box,
+        alive_url=(url_for("lti.page_open", launch_id=launch_id)  # a practice robot is kept while the page is open
+                   if drive_box and drive_box["robot"] and not drive_box["shared"] else None),
+        alive_every_s=learners.report_every_s(),
         check_url=url_for("lti.run_check", launch_id=launch_id) if exercise.check else None,
         window_url=url_for("lti_mount.open_window", code=window_code) if window_code else None,
         in_window=window)
@@ -147,7 +156,7 @@ def course_framing(bp: Blueprint, tool: Tool) -> None:
         return resp
 
 
-def create_mount(tool: Tool, package) -> Blueprint:
+def create_mount(tool: Tool, package, learners: LearnerRobots) -> Blueprint:
     bp = Blueprint("lti_mount", __name__)
     course_framing(bp, tool)
 
@@ -216,7 +225,8 @@ def create_mount(tool: Tool, package) -> Blueprint:
         tool.prepare_folder(learner["name"], tool.exercise(exercise_id))
         launch_id = tool.store.add_launch(platform["id"], learner["name"], str(claims["sub"]), exercise_id,
                                           claims.get(AGS_CLAIM) or {})
-        return _exercise_page(tool, package, launch_id, learner["name"], tool.frame_origins(platform), window=False)
+        return _exercise_page(tool, package, learners, launch_id, learner["name"], tool.frame_origins(platform),
+                              window=False)
 
     @bp.route("/launch", methods=["POST"])
     @cross_site_form
@@ -313,7 +323,7 @@ def create_mount(tool: Tool, package) -> Blueprint:
         if data is None:
             return refused("this link was already used or has expired; open the exercise from the course again")
         found = tool.store.launch(data["launch"])
-        return _exercise_page(tool, package, found["id"], found["user"], [], window=True)
+        return _exercise_page(tool, package, learners, found["id"], found["user"], [], window=True)
 
     return bp
 
@@ -332,7 +342,7 @@ class RoleBody(ApiModel):
     learner_role: str
 
 
-def create_api(tool: Tool, package) -> ApiBlueprint:
+def create_api(tool: Tool, package, learners: LearnerRobots) -> ApiBlueprint:
     api = ApiBlueprint("lti", __name__)
     manage, learn = package.permission("manage"), package.permission("learn")
 
@@ -358,6 +368,14 @@ def create_api(tool: Tool, package) -> ApiBlueprint:
     def list_exercises():
         found, errors = tool.exercises()
         return {"exercises": [e.model_dump(mode="json") for e in found.values()], "errors": errors}
+
+    @api.post("/launches/<launch_id>/open", permission=learn,
+              summary="Your exercise page is open: your practice robot is in use (sent while it is open)")
+    def page_open(launch_id: str):
+        found = tool.store.launch(launch_id)
+        if found is None or found["user"] != current_principal.name:
+            raise NotFound(f"no launch {launch_id!r} of yours")
+        return {"robot_running": learners.seen(found["user"])}
 
     @api.post("/launches/<launch_id>/check", permission=learn,
               summary="Run the exercise's check for your launch and send the score to the course")

@@ -94,10 +94,47 @@ def test_exercise_definitions_name_the_file_and_field_of_an_error(tmp_path):
     with pytest.raises(ExerciseError, match="id 'graded-score' must match the file name 'other'"):
         load_file(renamed)
     found, errors = load_all(ROOT / "packages" / "lti" / "exercises", EXERCISES)
-    assert set(found) == {"drive-a-square", "graded-score", "desktop-tools", "code-only"}
+    assert set(found) == {"drive-a-square", "graded-score", "desktop-tools", "code-only", "practice-drive",
+                          "shared-drive"}
     assert len(errors) == 1 and errors[0].startswith("bad-field.yaml: pages.1")
-    assert found["graded-score"].robot.kind == "sim" and found["graded-score"].robot.sharing == "per_learner"
+    assert (found["practice-drive"].robot.kind, found["practice-drive"].robot.sharing) == ("sim", "per_learner")
+    assert (found["shared-drive"].robot.sharing, found["shared-drive"].robot.name) == ("shared", "duckiebot")
     assert json_schema()["properties"]["robot"]
+
+
+@pytest.mark.parametrize("robot, sharing", [({}, "per_learner"), ({"kind": "sim"}, "per_learner"),
+                                            ({"kind": "real", "name": "db21"}, "shared"),
+                                            ({"kind": "sim", "sharing": "shared"}, "shared")])
+def test_a_robots_sharing_defaults_by_its_kind(robot, sharing):
+    from lti.exercises import RobotSpec
+
+    assert RobotSpec.model_validate(robot).sharing == sharing
+
+
+@pytest.mark.parametrize("robot, message", [({"kind": "real"}, "needs the name of the linked robot"),
+                                            ({"kind": "real", "name": "db21", "sharing": "per_learner"},
+                                             "a real robot is shared")])
+def test_a_real_robot_is_named_and_shared(tmp_path, robot, message):
+    (tmp_path / "real.yaml").write_text(json.dumps({"id": "real", "title": "Real", "pages": ["drive"], "robot": robot}))
+    with pytest.raises(ExerciseError, match=message):
+        load_file(tmp_path / "real.yaml")
+
+
+def test_a_scope_limits_only_external_accounts(lti_app):
+    from dashboard.api import Forbidden, external_account, external_robot_scope
+
+    app, _ = lti_app
+    with app.app_context():
+        with pytest.raises(Forbidden):
+            external_robot_scope("admin", [])  # an admin's account: never limited by a package
+        external_account("lti-scoped", "viewer")
+        external_robot_scope("lti-scoped", ["duckiebot"])
+        from dashboard.auth import users
+        from dashboard.state import state
+
+        assert users.robot_scope(state().db, "lti-scoped") == {"duckiebot"}
+        external_robot_scope("lti-scoped", None)
+        assert users.robot_scope(state().db, "lti-scoped") is None
 
 
 def test_a_file_that_is_not_utf8_is_named_and_the_others_still_load(tmp_path):

@@ -2,8 +2,9 @@
 platform's origin (localhost, another site than the dashboard's 127.0.0.1) frames the tool; the
 launch runs inside the iframe (its state bound to the browser through the platform's
 client-side postMessage storage), the learner sees the exercise, its realtime connection comes
-up with the tab's credential, the check's grade reaches the platform by AGS, and "open in a new
-window" works. Without the platform's storage the frame offers a new window, where the login's
+up with the tab's credential, they see their own practice robot's camera, take control and
+drive it, open code-server on the exercise folder, run the check, the grade reaches the
+platform by AGS, and "open in a new window" works. Without the platform's storage the frame offers a new window, where the login's
 cookie is first-party; someone else's launch form posted into the frame is refused."""
 
 from __future__ import annotations
@@ -28,15 +29,17 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-f
 @pytest.fixture(scope="module")
 def course(tmp_path_factory):
     assert CODE_SERVER.exists(), "code-server is missing: run `make test` (it installs it into .tools/)"
-    # a simulated robot linked to the dashboard, for the exercises' Drive page (a few camera
-    # frames a second: enough to see one, less load on a shared machine)
+    # a simulated robot linked to the dashboard, for the shared exercises' Drive page (a few
+    # camera frames a second: enough to see one, less load on a shared machine); practice-drive's
+    # learners get a practice robot of their own, which the dashboard starts
     agent = AgentProcess(tmp_path_factory.mktemp("agent"), "--fps", "4", robot=ROBOT)
     try:
         # the platform's learners may use the IDE and drive (each exercise's grant is narrower)
         world = start_world(tmp_path_factory, Platform(hostname="localhost"), learner_role="learner",
                             learner_permissions=LEARNER_PERMISSIONS,
                             server_args=("--robot", agent.address, "--robot-token-file", str(agent.token_file)),
-                            settings=f'[packages.ide]\nrunner = "local"\nprograms = {{ code-server = "{CODE_SERVER}" }}\n')
+                            settings=f'[packages.ide]\nrunner = "local"\nprograms = {{ code-server = "{CODE_SERVER}" }}\n'
+                                     '[packages.lti]\nlearner_robot_fps = 4\n')
     except BaseException:
         agent.stop()
         raise
@@ -77,20 +80,73 @@ def tool_frame(page, timeout_s: float = 60):
     return frame
 
 
-def test_a_course_page_launches_the_exercise_in_an_iframe_and_gets_the_grade(course, chromium):
+def learner_credential(tool) -> str:
+    """The tab's credential of the exercise page in the course's frame (its data-grant)."""
+    return tool.locator("body").get_attribute("data-grant")
+
+
+def test_the_course_flow_camera_drive_code_check_and_grade(course, chromium):
+    """Issue 19's whole flow in the course's iframe, third-party cookies blocked: the learner sees
+    the camera of their own practice robot, takes control, drives it (the robot's measured
+    speed), opens code-server on the exercise folder, runs the exercise's check, and the platform
+    receives the grade by AGS; "open in a new window" gives the same exercise."""
+    import urllib.parse
+
+    import requests
+    from helpers import wait_for
     from playwright.sync_api import expect
 
+    course.reset()  # this test's accounts and grades only
     context = chromium.new_context()
     errors: list[str] = []
     try:
         page = context.new_page()
         page.on("pageerror", lambda e: errors.append(str(e)))
-        page.goto(f"{course.platform.url}/course/graded-score?user=zoe")
-        expect(page.get_by_role("heading", name="Course unit: graded-score")).to_be_visible()
+        page.goto(f"{course.platform.url}/course/practice-drive?user=zoe")
+        expect(page.get_by_role("heading", name="Course unit: practice-drive")).to_be_visible()
         tool = tool_frame(page)
-        expect(tool.get_by_role("heading", name="A graded exercise (test)")).to_be_visible(timeout=15000)
+        expect(tool.get_by_role("heading", name="Drive your own robot (test)")).to_be_visible(timeout=15000)
         # the page's Socket.IO connection authenticated with the tab's credential, no cookie
         expect(tool.locator("#connection-status")).to_have_attribute("data-state", "online", timeout=15000)
+        expect(tool.get_by_role("heading", name="Camera and driving")).to_be_visible()
+        credential = learner_credential(tool)
+        assert credential
+        src = tool.locator(".lti-drive-frame").get_attribute("src")
+        query = urllib.parse.parse_qs(urllib.parse.urlsplit(src).query)
+        robot = query["robot"][0]
+        assert robot.startswith("learner-") and query["grant"] == [credential], src  # zoe's own robot
+
+        def state(name: str) -> requests.Response:
+            return requests.get(f"{course.server.url}/api/teleop/{name}/state", timeout=10,
+                                headers={"Authorization": f"Bearer {credential}"})
+
+        assert state(ROBOT).status_code == 404  # the lab's robot is not this exercise's
+
+        # the camera, and driving, in the embedded Drive page of the learner's robot
+        drive = tool.wait_for_selector(".lti-drive-frame").content_frame()
+        expect(drive.locator("#connection-status")).to_have_attribute("data-state", "online", timeout=30000)
+        camera = drive.locator("#drive-camera")
+        expect(camera).to_be_visible(timeout=15000)
+        assert wait_for(lambda: camera.evaluate("img => img.complete && img.naturalWidth > 0"), 30, 0.5), \
+            "the camera image got no frame"
+        drive.get_by_role("button", name="Take control").click()
+        expect(drive.get_by_role("button", name="Release")).to_be_visible(timeout=15000)
+
+        def speed() -> float:  # what the robot measures, read as the learner's Drive page does
+            resp = state(robot)
+            assert resp.status_code == 200, resp.text
+            return abs((resp.json().get("measured") or {}).get("v") or 0.0)
+
+        drive.locator("#commanded").click()  # the keyboard's focus in the Drive frame
+        page.keyboard.down("KeyW")
+        try:
+            assert wait_for(lambda: speed() > 0.05, 15, 0.2), "the robot did not move"
+            expect(drive.locator("#acked")).to_contain_text("m/s", timeout=10000)
+        finally:
+            page.keyboard.up("KeyW")
+        assert wait_for(lambda: speed() == 0.0, 15, 0.2), "the robot did not stop when the key was released"
+        drive.get_by_role("button", name="Release").click()
+
         # the code editor on the learner's exercise folder, in a new window (the frame's CSP is the course's)
         (account,) = course.accounts()
         folder = course.server.data_dir / "package-data" / "lti" / "workspaces" / account
@@ -105,72 +161,22 @@ def test_a_course_page_launches_the_exercise_in_an_iframe_and_gets_the_grade(cou
         editor.wait_for_selector("text=my_solution.py", timeout=60000)  # its explorer: the exercise folder
         assert "grant=" not in editor.url  # the credential left the URL for a cookie of the editor's path
         editor.close()
+
+        # the exercise's check (it finds my_solution.py), and the grade at the course
         tool.get_by_role("button", name="Run the check").click()
         expect(tool.locator("#lti-result")).to_contain_text("Your grade was sent to the course", timeout=30000)
         expect(tool.locator("#lti-result")).to_contain_text("0.75 / 1")
-        assert [(s["userId"], s["scoreGiven"]) for s in course.platform.scores] == [("user-zoe", 0.75)]
+        assert [(s["userId"], s["scoreGiven"], s["lineitem"]) for s in course.platform.scores] == \
+            [("user-zoe", 0.75, "practice-drive")]
         # the dashboard set no cookie the frame relies on: none is stored for its site
         assert not [c for c in context.cookies(course.server.url) if c["name"] == "rd_embed"]
 
         with context.expect_page() as popup_info:
             tool.get_by_role("link", name="Open in a new window").click()
         popup = popup_info.value
-        expect(popup.get_by_role("heading", name="A graded exercise (test)")).to_be_visible(timeout=15000)
+        expect(popup.get_by_role("heading", name="Drive your own robot (test)")).to_be_visible(timeout=15000)
         expect(popup.locator("#connection-status")).to_have_attribute("data-state", "online", timeout=15000)
-        assert errors == []
-    finally:
-        context.close()
-
-
-def learner_credential(tool) -> str:
-    """The tab's credential of the exercise page in the course's frame (its data-grant)."""
-    return tool.locator("body").get_attribute("data-grant")
-
-
-def test_a_drive_exercise_shows_the_camera_and_drives_in_the_exercise_page(course, chromium):
-    import requests
-    from helpers import wait_for
-    from playwright.sync_api import expect
-
-    context = chromium.new_context()
-    errors: list[str] = []
-    try:
-        page = context.new_page()
-        page.on("pageerror", lambda e: errors.append(str(e)))
-        page.goto(f"{course.platform.url}/course/graded-score?user=dana")
-        tool = tool_frame(page)
-        expect(tool.get_by_role("heading", name="A graded exercise (test)")).to_be_visible(timeout=15000)
-        expect(tool.get_by_role("heading", name="Camera and driving")).to_be_visible()
-        credential = learner_credential(tool)
-        assert credential
-        frame = tool.locator(".lti-drive-frame")
-        src = frame.get_attribute("src")
-        assert f"robot={ROBOT}" in src and f"grant={credential}" in src, src
-        drive = tool.wait_for_selector(".lti-drive-frame").content_frame()
-        # the embedded Drive page's realtime connection authenticated with the tab's credential
-        expect(drive.locator("#connection-status")).to_have_attribute("data-state", "online", timeout=30000)
-        camera = drive.locator("#drive-camera")
-        expect(camera).to_be_visible(timeout=15000)
-        assert wait_for(lambda: camera.evaluate("img => img.complete && img.naturalWidth > 0"), 30, 0.5), \
-            "the camera image got no frame"
-        drive.get_by_role("button", name="Take control").click()
-        expect(drive.get_by_role("button", name="Release")).to_be_visible(timeout=15000)
-
-        def speed() -> float:  # what the robot measures, read as the learner's Drive page does
-            state = requests.get(f"{course.server.url}/api/teleop/{ROBOT}/state", timeout=10,
-                                 headers={"Authorization": f"Bearer {credential}"})
-            assert state.status_code == 200, state.text
-            return abs((state.json().get("measured") or {}).get("v") or 0.0)
-
-        drive.locator("#commanded").click()  # the keyboard's focus in the Drive frame
-        page.keyboard.down("KeyW")
-        try:
-            assert wait_for(lambda: speed() > 0.05, 15, 0.2), "the robot did not move"
-            expect(drive.locator("#acked")).to_contain_text("m/s", timeout=10000)
-        finally:
-            page.keyboard.up("KeyW")
-        assert wait_for(lambda: speed() == 0.0, 15, 0.2), "the robot did not stop when the key was released"
-        drive.get_by_role("button", name="Release").click()
+        assert f"robot={robot}" in popup.locator(".lti-drive-frame").get_attribute("data-src")  # the same robot
         assert errors == []
     finally:
         context.close()

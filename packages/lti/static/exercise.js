@@ -67,3 +67,24 @@ document.querySelectorAll(".lti-drive-frame").forEach((frame) => {
   url.searchParams.set("grant", window.dashboard.grant);
   frame.src = url.toString();
 });
+
+// While this page is open, it tells the dashboard so: the learner's practice robot is in use
+// (a robot stops after a while without an open page). A robot stopped meanwhile is said.
+(function () {
+  "use strict";
+  const card = document.querySelector(".lti-exercise");
+  if (!card || !card.dataset.aliveUrl || !window.dashboard.grant) return;
+  const every = Math.max(1, Number(card.dataset.aliveEveryS) || 60) * 1000;
+  const stopped = document.querySelector(".lti-robot-stopped");
+  const timer = setInterval(async () => {
+    try {
+      const r = await window.dashboard.api("POST", card.dataset.aliveUrl);
+      if (r.robot_running === false && stopped) {
+        stopped.hidden = false;
+        clearInterval(timer);
+      }
+    } catch (e) {
+      // offline a moment, or the credential expired: the page says so elsewhere
+    }
+  }, every);
+})();
