@@ -21,6 +21,7 @@ from .config import Config, ensure_data_dir, load_config, secret_key
 from .paths import STATIC_DIR, TEMPLATES_DIR
 from .state import EXTENSION, DashboardState, state
 from .storage import Database, migrate
+from .storage.package_settings import PackageSettings
 from .storage.shared_secret import shared_secret
 from .storage.schema import CORE_MIGRATIONS
 from .web import errors, rest, security
@@ -46,7 +47,7 @@ def create_app(config: Config | None = None) -> Flask:
         RATELIMIT_HEADERS_ENABLED=True,
     )
 
-    registry = _load_packages(config, [r["name"] for r in roles.list_roles(db)])
+    registry = _load_packages(config, db, [r["name"] for r in roles.list_roles(db)])
     st = DashboardState(config=config, db=db, registry=registry, secret_key=app.config["SECRET_KEY"])
     app.extensions[EXTENSION] = st
 
@@ -107,11 +108,12 @@ def _robots(config: Config, st: DashboardState) -> tuple:
     return Robots.from_config(config, on_change=changed), pushes
 
 
-def _load_packages(config: Config, known_roles: list[str]) -> Registry:
+def _load_packages(config: Config, db: Database, known_roles: list[str]) -> Registry:
     registry = Registry()
     candidates, broken = loader.discover(config.effective_packages_dir, config.safe_mode)
     registry.broken.extend(broken)
-    registry.load(candidates, config.packages, config.disabled_packages)
+    # an admin's choices (in the database, shared by every process) over the file's and environment's
+    registry.load(candidates, config.packages, config.disabled_packages, shared=PackageSettings(db))
     for pkg in list(registry.active()):
         if pkg.id in RESERVED_IDS:
             pkg.fail(f"the id {pkg.id!r} is reserved by the dashboard")
@@ -147,6 +149,7 @@ def _mount_packages(app: Flask, st: DashboardState) -> None:
     @app.before_request
     def _package_must_be_active():
         pkg = owners.get(request.blueprint or "")
+        registry.follow_shared_choices()  # disabled through another process?
         if pkg is not None and not pkg.active:
             abort(404, f"package {pkg.id!r} is {pkg.state}")
 

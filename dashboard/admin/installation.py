@@ -1,5 +1,6 @@
 """This installation: its packages (enable, disable), their settings (validated by each
-package's model, written atomically to the settings file, applied at once) and what it runs."""
+package's model, kept in the database, applied at once here and within a second by every other
+process on the database: see cms/registry.py) and what it runs."""
 
 from __future__ import annotations
 
@@ -9,10 +10,11 @@ import sys
 from pydantic import ValidationError
 
 from .. import __version__
-from ..cms.package import ACTIVE, DISABLED, SETTINGS_VERSION_KEY
+from ..cms.package import SETTINGS_VERSION_KEY
 from ..config import read_settings_file, update_settings_file
 from ..errors import Conflict, NotFound, Invalid
 from ..state import state
+from ..storage.package_settings import PackageSettings
 from ..web.rest import validation_details
 from .accounts import record
 
@@ -51,34 +53,35 @@ def update_package_settings(by, pkg_id: str, values: dict) -> dict:
     except ValidationError as exc:
         raise Invalid("the settings are invalid", code="invalid_settings", details=validation_details(exc)) from exc
     stored = {**model.model_dump(mode="json"), SETTINGS_VERSION_KEY: pkg.settings_version}
-    update_settings_file(st.config.settings_file, ("packages", pkg_id), stored)
-    st.registry.replace_settings(pkg_id, model)
+    PackageSettings(st.db).save_settings(pkg_id, stored, _name(by))
+    st.registry.replace_settings(pkg_id, model, stored)
     record(by, "settings_change", pkg_id, keys=sorted(values))
     return package_settings(pkg_id)
 
 
 def set_package_enabled(by, pkg_id: str, enabled: bool) -> dict:
-    """Disabling hides the package at once; enabling one that was not loaded needs a restart."""
+    """Disabling hides the package at once, in every process on the database. Enabling one
+    that a process started without (disabled then) needs a restart of that process; enabling
+    one this process's settings file disables also takes it out of that file."""
     st = state()
     pkg = st.registry.packages.get(pkg_id)
     if pkg is None:
         raise NotFound(f"no package {pkg_id!r}")
     if pkg_id == "core":
         raise Conflict("the core package cannot be disabled")
-    data = read_settings_file(st.config.settings_file)
-    disabled = set(data.get("disabled_packages", []))
-    disabled = disabled - {pkg_id} if enabled else disabled | {pkg_id}
-    update_settings_file(st.config.settings_file, ("disabled_packages",), sorted(disabled))
-    restart = False
-    if not enabled and pkg.state == ACTIVE:
-        pkg.state = DISABLED
-    elif enabled and pkg.state == DISABLED:
-        if pkg.loaded:
-            pkg.state = ACTIVE
-        else:
-            restart = True
+    PackageSettings(st.db).save_disabled(pkg_id, not enabled, _name(by))
+    if enabled:  # the file's list is this process's own (e.g. packages that run in the primary only)
+        listed = read_settings_file(st.config.settings_file).get("disabled_packages", [])
+        if pkg_id in listed:
+            update_settings_file(st.config.settings_file, ("disabled_packages",),
+                                 sorted(set(listed) - {pkg_id}))
+    restart = st.registry.switch(pkg, enabled)
     record(by, "package_enable" if enabled else "package_disable", pkg_id)
     return {"id": pkg_id, "state": pkg.state, "restart_required": restart}
+
+
+def _name(by) -> str:
+    return getattr(by, "name", "system")  # as the audit log names them
 
 
 def about() -> dict:

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import difflib
 import logging
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Protocol
 
 import pluggy
 from pydantic import BaseModel, ValidationError
@@ -17,6 +19,18 @@ from .manifest import Page
 from .package import ACTIVE, DISABLED, SETTINGS_VERSION_KEY, Package
 
 log = logging.getLogger("dashboard.cms")
+
+# How often a process asks the database whether an admin changed a package's settings or
+# switch (through any process): a change is seen everywhere within about this long.
+SETTINGS_POLL_S = 1.0
+
+
+class SharedChoices(Protocol):
+    """An admin's choices for packages, shared by every process (storage/package_settings.py)."""
+
+    def revision(self) -> int: ...
+
+    def choices(self) -> tuple[int, dict[str, Any]]: ...
 
 
 @dataclass(frozen=True)
@@ -38,12 +52,27 @@ class Registry:
         self.conditions: dict[str, Callable[[], bool]] = {"always": lambda: True}
         self._settings: dict[str, BaseModel] = {}
         self._raw_settings: dict[str, dict[str, Any]] = {}
+        self._boot_settings: dict[str, dict[str, Any]] = {}  # the settings file's and environment's
+        self._applied: dict[str, dict[str, Any]] = {}  # the stored values each package's model came from
+        self._shared: SharedChoices | None = None
+        self._revision = 0
+        self._next_poll = 0.0
+        self._poll_lock = threading.Lock()
 
     # -- loading --------------------------------------------------------------------------
     def load(self, candidates: Iterable[loader.Candidate], raw_settings: dict[str, dict],
-             disabled: Iterable[str] = ()) -> None:
+             disabled: Iterable[str] = (), shared: SharedChoices | None = None) -> None:
+        """``raw_settings`` and ``disabled`` come from the settings file and environment; with
+        ``shared``, an admin's choices in the database go over them (and are followed later)."""
+        self._boot_settings = dict(raw_settings)
         self._raw_settings = dict(raw_settings)
         disabled = set(disabled)
+        if shared is not None:
+            self._shared = shared
+            self._revision, choices = shared.choices()
+            self._next_poll = time.monotonic() + SETTINGS_POLL_S
+            self._raw_settings.update({p: c.settings for p, c in choices.items() if c.settings is not None})
+            disabled |= {p for p, c in choices.items() if c.disabled}
         for cand in candidates:
             try:
                 manifest = loader.read_manifest(cand.folder)
@@ -132,7 +161,9 @@ class Registry:
             pkg.settings_model = self.call(pkg, "dashboard_settings_model")
             pkg.settings_version = self.call(pkg, "dashboard_settings_version") or 1
             if pkg.settings_model is not None:
-                self._validate_settings(pkg, self._migrated_settings(pkg, dict(self._raw_settings.get(pkg.id, {}))))
+                raw = self._raw_settings.get(pkg.id, {})
+                self._validate_settings(pkg, self._migrated_settings(pkg, dict(raw)))
+                self._applied[pkg.id] = raw
             for name, fn in (self.call(pkg, "dashboard_conditions") or {}).items():
                 self.conditions[name] = fn
         except Exception as exc:
@@ -202,6 +233,7 @@ class Registry:
 
     # -- questions ------------------------------------------------------------------------
     def active(self) -> list[Package]:
+        self.follow_shared_choices()
         return [p for p in self.packages.values() if p.state == ACTIVE]
 
     def all_described(self) -> list[dict]:
@@ -231,6 +263,7 @@ class Registry:
         return None
 
     def page(self, pkg_id: str, page_id: str) -> tuple[Package, Page] | None:
+        self.follow_shared_choices()
         pkg = self.packages.get(pkg_id)
         if pkg is None or not pkg.active:
             return None
@@ -269,7 +302,57 @@ class Registry:
         return model
 
     def settings(self, pkg_id: str) -> BaseModel | None:
+        self.follow_shared_choices()
         return self._settings.get(pkg_id)
 
-    def replace_settings(self, pkg_id: str, model: BaseModel) -> None:
+    def replace_settings(self, pkg_id: str, model: BaseModel, stored: dict[str, Any] | None = None) -> None:
+        """Use ``model`` from now on; ``stored`` are the values as saved (with their version)."""
         self._settings[pkg_id] = model
+        if stored is not None:
+            self._applied[pkg_id] = stored
+
+    def switch(self, pkg: Package, enabled: bool) -> bool:
+        """Enable or disable ``pkg`` in this process at once; True when enabling it needs a
+        restart (a package this process started without was never set up)."""
+        if not enabled and pkg.state == ACTIVE:
+            pkg.state = DISABLED
+        elif enabled and pkg.state == DISABLED:
+            if not pkg.loaded:
+                return True
+            pkg.state = ACTIVE
+        return False
+
+    def follow_shared_choices(self, force: bool = False) -> None:
+        """Take up what an admin chose through another process (at most every SETTINGS_POLL_S,
+        one small read when nothing changed). A failed read keeps what is in use."""
+        if self._shared is None or (not force and time.monotonic() < self._next_poll):
+            return
+        if not self._poll_lock.acquire(blocking=False):
+            return  # another thread is reading them
+        try:
+            self._next_poll = time.monotonic() + SETTINGS_POLL_S
+            try:
+                if self._shared.revision() == self._revision:
+                    return
+                revision, choices = self._shared.choices()
+            except Exception:
+                log.warning("could not read the packages' shared settings; keeping those in use", exc_info=True)
+                return
+            for pkg in list(self.packages.values()):
+                self._follow(pkg, choices.get(pkg.id))
+            self._revision = revision
+        finally:
+            self._poll_lock.release()
+
+    def _follow(self, pkg: Package, choice) -> None:
+        if pkg.settings_model is not None and pkg.id in self._settings:
+            stored = choice.settings if choice is not None and choice.settings is not None \
+                else self._boot_settings.get(pkg.id, {})
+            if stored != self._applied.get(pkg.id):
+                try:
+                    self._validate_settings(pkg, self._migrated_settings(pkg, dict(stored)))
+                    self._applied[pkg.id] = stored
+                except Exception as exc:  # e.g. saved by a newer version: this process keeps its own
+                    log.warning("package %s: the shared settings are not used here: %s", pkg.id, exc)
+        if pkg.id != "core":
+            self.switch(pkg, enabled=not (choice is not None and choice.disabled))

@@ -5,6 +5,7 @@ from helpers import BROKEN, HELLO, cli
 
 from dashboard.api import PackageError
 from dashboard.state import EXTENSION
+from dashboard.storage.package_settings import PackageSettings
 
 
 def states(app):
@@ -30,11 +31,11 @@ def test_package_settings_change_applies_at_once_and_persists(app, accounts):
     assert resp.status_code == 200, resp.json
     greet = client.post("/api/hello/greeting", json={"name": "Ada"}, headers=admin)
     assert greet.json == {"text": "Moin, Ada!"}
-    settings_file = app.extensions[EXTENSION].config.settings_file
-    assert 'greeting = "Moin"' in settings_file.read_text()
+    saved = PackageSettings(app.extensions[EXTENSION].db)  # kept in the database
+    assert saved.choices()[1]["hello"].settings["greeting"] == "Moin"
     bad = client.put("/api/core/settings/hello", json={"greeting": "x" * 41}, headers=admin)
     assert bad.status_code == 422 and bad.json["error"]["code"] == "invalid_settings"
-    assert 'greeting = "Moin"' in settings_file.read_text()  # nothing lost
+    assert saved.choices()[1]["hello"].settings["greeting"] == "Moin"  # nothing lost
 
 
 def test_broken_packages_are_disabled_and_reported_app_still_starts(make_app, accounts_for):
@@ -203,5 +204,5 @@ def test_saved_settings_carry_their_version(make_app, accounts_for):
     resp = client.put("/api/core/settings/settings_v2", json={"greeting": "Hej"}, headers=headers)
     assert resp.status_code == 200, resp.json
     assert resp.json["values"] == {"greeting": "Hej"}
-    stored = app.extensions[EXTENSION].config.settings_file.read_text()
-    assert 'greeting = "Hej"' in stored and "settings_version = 2" in stored
+    stored = PackageSettings(app.extensions[EXTENSION].db).choices()[1]["settings_v2"].settings
+    assert stored == {"greeting": "Hej", "settings_version": 2}

@@ -162,3 +162,45 @@ def test_a_token_revoked_elsewhere_is_refused_at_once_on_a(cluster):
     except Exception:  # disconnected: refused as well
         return
     assert answer["ok"] is False, answer
+
+
+def test_a_setting_an_admin_saves_through_a_is_served_by_b(cluster):
+    """Package settings and switches saved on the admin pages live in PostgreSQL: B, which has
+    its own data dir and settings file, serves A's change within a poll of the database."""
+    from helpers import PASSWORD, cli
+
+    from dashboard.cms.registry import SETTINGS_POLL_S
+
+    added = cli("users", "add", "boss", "--role", "admin", data_dir=cluster.a.data_dir, input=PASSWORD + "\n")
+    assert added.returncode == 0, added.stderr
+    admin = {"Authorization": "Bearer " + cli("tokens", "create", "--user", "boss", data_dir=cluster.a.data_dir)
+             .stdout.strip().splitlines()[-1]}
+    viewer = {"Authorization": f"Bearer {cluster.tokens['viewer']}"}
+    via_a, via_b = ({"dashboard_node": cluster.route_to(s)} for s in (cluster.a, cluster.b))
+    within = 10 * SETTINGS_POLL_S + 5  # generous on a loaded machine; one poll by design
+
+    def on_b(path, headers):
+        resp = requests.get(cluster.url + path, cookies=via_b, headers=headers, timeout=10)
+        assert resp.headers["X-Upstream"] == f"127.0.0.1:{cluster.b.port}"
+        return resp
+
+    before = requests.get(cluster.url + "/api/core/settings/core", cookies=via_a, headers=admin, timeout=10)
+    assert before.status_code == 200, before.text
+    values = before.json()["values"]
+    assert values["site_name"] != "Course lab 7" and "Course lab 7" not in on_b("/login", {}).text
+    saved = requests.put(cluster.url + "/api/core/settings/core", cookies=via_a, headers=admin, timeout=10,
+                         json={**values, "site_name": "Course lab 7"})
+    assert saved.status_code == 200 and saved.headers["X-Upstream"] == f"127.0.0.1:{cluster.a.port}", saved.text
+    try:
+        assert wait_for(lambda: "Course lab 7" in on_b("/login", {}).text, within), "B never showed A's site name"
+        assert on_b("/api/core/settings/core", admin).json()["values"]["site_name"] == "Course lab 7"
+        assert on_b("/api/fleet/robots", viewer).status_code == 200
+        off = requests.post(cluster.url + "/api/core/packages/fleet/disable", cookies=via_a, headers=admin, timeout=10)
+        assert off.status_code == 200 and off.json()["state"] == "disabled", off.text
+        assert wait_for(lambda: on_b("/api/fleet/robots", viewer).status_code == 404, within), \
+            "B still serves a package disabled through A"
+    finally:
+        requests.post(cluster.url + "/api/core/packages/fleet/enable", cookies=via_a, headers=admin, timeout=10)
+        requests.put(cluster.url + "/api/core/settings/core", cookies=via_a, headers=admin, timeout=10, json=values)
+    assert wait_for(lambda: on_b("/api/fleet/robots", viewer).status_code == 200, within)
+    assert not (cluster.a.data_dir / "settings.toml").read_text().count("Course lab")  # no file was written
