@@ -8,10 +8,11 @@ PORT   ?= 8000
 ROBOTS ?= 1
 PYTEST_ARGS ?=
 # Debian packages the test suite drives for real: a browser, a Docker engine, the VNC desktop
-# stack (with a window manager, a terminal and a file manager), ip/tc for the private network namespaces (scripts/netns-run), the scale-out set
+# stack (TigerVNC's Xvnc, which resizes to the viewer; Xvfb and x11vnc; a window manager, a terminal, a file
+# manager and the X utilities the tests look with), ip/tc for the private network namespaces (scripts/netns-run), the scale-out set
 # (nginx, Redis, PostgreSQL; installed without starting their services), and what building
 # code-server's native modules needs.
-TEST_DEBS := chromium docker.io xvfb x11vnc websockify novnc openbox xterm pcmanfm iproute2 nginx redis-server postgresql \
+TEST_DEBS := chromium docker.io tigervnc-standalone-server xvfb x11vnc websockify novnc openbox xterm pcmanfm x11-utils iproute2 nginx redis-server postgresql \
 	build-essential pkg-config libkrb5-dev libx11-dev libxkbfile-dev libsecret-1-dev ripgrep
 CODE_SERVER_VERSION ?= 4.100.3
 CODE_SERVER := .tools/code-server/bin/code-server

@@ -198,6 +198,9 @@ def forward_websocket(port: int, subpath: str, still_allowed: Callable[[], bool]
     except (simple_websocket.ConnectionClosed, OSError):
         pass
     finally:
-        upstream.close()
+        try:
+            upstream.close()
+        except simple_websocket.ConnectionClosed:
+            pass  # the service closed it first (its reader thread then closes the socket)
         pump.join(2.0)
     return served_directly()  # the WebSocket ended: the server writes nothing more on it
