@@ -186,3 +186,45 @@ def playwright():
     with sync_playwright() as p:
         yield p
 
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+@pytest.fixture(scope="session")
+def browser(playwright):
+    """Real Chromium (Debian's /usr/bin/chromium) driven by Playwright, never a downloaded
+    browser: one for the whole run, shared by every browser test (e2e, IDE, fleet, Autolab)."""
+    if not shutil.which("chromium"):
+        pytest.fail("chromium is not installed: run `make test` (it installs Debian's chromium as root)")
+    b = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+    yield b
+    b.close()
+
+
+class Watched:
+    """A page that records console errors and uncaught exceptions."""
+
+    def __init__(self, context):
+        self.context = context
+        self.page = context.new_page()
+        self.errors: list[str] = []
+        self.page.on("console", lambda m: self.errors.append(f"console: {m.text}") if m.type == "error" else None)
+        self.page.on("pageerror", lambda e: self.errors.append(f"pageerror: {e}"))
+
+
+@pytest.fixture
+def new_page(browser):
+    """``new_page(**context_options)``: a Watched page in a new browser context, closed after the test."""
+    contexts = []
+
+    def _new(**context_options):
+        ctx = browser.new_context(**context_options)
+        contexts.append(ctx)
+        return Watched(ctx)
+
+    yield _new
+    for ctx in contexts:
+        ctx.close()
+

@@ -4,7 +4,6 @@ a phone; the recording opens in the rerun web viewer served through the dashboar
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 import time
 
@@ -16,16 +15,6 @@ sys.path.insert(0, str(ROOT / "tests" / "e2e"))
 from ui import ui_login  # noqa: E402
 
 
-def _e2e_fixtures():
-    """The e2e tests' Chromium fixtures (tests/e2e/conftest.py), reused."""
-    spec = importlib.util.spec_from_file_location("e2e_conftest", ROOT / "tests" / "e2e" / "conftest.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-_e2e = _e2e_fixtures()
-browser, new_page = _e2e.browser, _e2e.new_page
 pytestmark = pytest.mark.e2e
 PHONE = {"viewport": {"width": 360, "height": 740}, "is_mobile": True, "has_touch": True}
 
