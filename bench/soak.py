@@ -13,7 +13,12 @@ summed) and of the agent, and their CPU over the interval. It prints JSON with e
 RSS growth after the warm-up (a least-squares slope in MiB per hour, and last minus first), and
 with `--plot FILE.svg` draws RSS and CPU over time.
 
-    .venv/bin/python bench/soak.py [--minutes 30] [--warmup-minutes 5] [--plot bench/soak.svg]
+With `--memtrace DIR` the dashboard's worker runs with bench/memtrace/sitecustomize.py
+(tracemalloc, glibc's malloc totals and arenas, SQLite's allocations, sampled into DIR), and
+the result adds that series and what tracemalloc saw grow after the warm-up (it slows the
+worker: for finding what holds memory, not for the figures of record).
+
+    .venv/bin/python bench/soak.py [--minutes 30] [--warmup-minutes 5] [--plot bench/soak.svg] [--memtrace DIR]
 """
 
 from __future__ import annotations
@@ -134,6 +139,29 @@ class Load:
             self.stop.wait(self.churn / 2)
 
 
+def memtrace_report(folder: Path, warmup_s: float, top: int = 25) -> dict:
+    """The worker's own series (bench/memtrace) and the tracemalloc allocation sites that grew
+    most from the first snapshot after the warm-up to the last one."""
+    import tracemalloc
+
+    series = [json.loads(line) for line in (folder / "worker.jsonl").read_text().splitlines() if line.strip()]
+    snaps = sorted(folder.glob("snap-*.tracemalloc"))
+    after = [p for p in snaps if int(p.stem.split("-")[1]) >= warmup_s] or snaps
+    growth = []
+    if len(after) >= 2:
+        first, last = tracemalloc.Snapshot.load(str(after[0])), tracemalloc.Snapshot.load(str(after[-1]))
+        ignore = [tracemalloc.Filter(False, tracemalloc.__file__), tracemalloc.Filter(False, "<frozen importlib._bootstrap*>")]
+        first, last = first.filter_traces(ignore), last.filter_traces(ignore)
+        for stat in last.compare_to(first, "traceback")[:top]:
+            growth.append({"kib": round(stat.size_diff / 1024, 1), "count": stat.count_diff,
+                           "where": [f"{f.filename.replace(str(ROOT) + '/', '')}:{f.lineno}" for f in stat.traceback][-8:]})
+    keys = ("t_s", "rss_mib", "anon_mib", "threads", "malloc_in_use_mib", "malloc_free_in_heap_mib", "malloc_arenas",
+            "sqlite_mib", "tracemalloc_traced_mib", "tracemalloc_own_mib")
+    return {"series": [{k: s.get(k) for k in keys} for s in series],
+            "snapshots_compared": [p.name for p in (after[0], after[-1])] if len(after) >= 2 else [],
+            "tracemalloc_growth_after_warmup": growth}
+
+
 def plot_svg(samples: list[dict], warmup_s: float, path: Path) -> None:
     """RSS (MiB) and CPU (% of a core) over minutes, the dashboard and the agent: a plain SVG."""
     w, h, pad = 760, 260, 48
@@ -171,8 +199,14 @@ def main() -> None:
     ap.add_argument("--every", type=float, default=10, help="seconds between samples")
     ap.add_argument("--churn", type=float, default=30, help="seconds between a viewer's reconnects")
     ap.add_argument("--plot", type=Path, help="write RSS and CPU over time as an SVG")
+    ap.add_argument("--memtrace", type=Path, help="trace the worker's memory into this (new) folder")
     args = ap.parse_args()
     stop = threading.Event()
+    if args.memtrace:  # inherited by the processes LabDashboard starts; only `dashboard serve` acts on it
+        args.memtrace.mkdir(parents=True)
+        os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT / "bench" / "memtrace"),
+                                                                 os.environ.get("PYTHONPATH")]))
+        os.environ["MEMTRACE_DIR"] = str(args.memtrace.resolve())
     with LabDashboard("soak-bench-", 15, lambda r: bool(r.get("camera")), "cameras") as stack:
         url, token, cameras = stack.url, stack.token, stack.cameras()
         agent, dashboard = stack.agent, stack.dashboard
@@ -207,7 +241,10 @@ def main() -> None:
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": platform.platform(),
             "cores": psutil.cpu_count(), "load_avg_1m_at_end": round(os.getloadavg()[0], 2),
             "minutes": args.minutes, "warmup_minutes": args.warmup_minutes, "churn_s": args.churn,
-            "summary": summary, "load": load.counts, "errors": load.errors, "samples": samples}, indent=1))
+            "malloc_arena_max": os.environ.get("MALLOC_ARENA_MAX"),
+            "summary": summary, "load": load.counts, "errors": load.errors, "samples": samples,
+            **({"memtrace": memtrace_report(args.memtrace, args.warmup_minutes * 60)} if args.memtrace else {})},
+            indent=1))
 
 
 if __name__ == "__main__":

@@ -7,6 +7,11 @@ threads, because every WebSocket, MJPEG viewer and long-poll holds one for as lo
 The app is built in the worker (nothing of it runs in the small master process, which only
 restarts the worker if it dies). ``--dev`` serves on Werkzeug's development server instead.
 
+The worker uses at most two glibc malloc arenas (``limit_malloc_arenas``): with one arena per
+thread, as glibc gives by default (up to 8 per core), memory freed by one request thread serves
+only the threads of its arena, and a worker whose threads come and go kept growing (bench/soak.py,
+bench/RESULTS.md "Soak").
+
 Stopping (SIGTERM, or Ctrl-C): the robots are stopped before anything else, in the worker's
 signal handler itself; then gunicorn stops accepting, the Socket.IO clients are disconnected
 and the packages shut down, requests in flight get up to ``graceful_timeout`` to finish, and
@@ -14,6 +19,7 @@ the database is closed last."""
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 import signal
@@ -44,6 +50,27 @@ class ServerSettings:
     def worker_connections(self) -> int:
         """Open connections at most: the busy ones (threads) and as many idle kept-alive ones."""
         return 2 * self.threads
+
+
+MALLOC_ARENAS = 2  # glibc malloc arenas of the worker: the main one and one for all threads
+M_ARENA_MAX = -8  # mallopt's parameter number, from glibc's <malloc.h>
+
+
+def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
+    """At most ``arenas`` glibc malloc arenas in this process, from now on (mallopt M_ARENA_MAX,
+    as the MALLOC_ARENA_MAX variable does at a process's start); before its threads start.
+    Nothing if MALLOC_ARENA_MAX is set (the operator's choice, read by glibc at start) or the C
+    library is not glibc (musl has no arenas). True if the limit was set here."""
+    if "MALLOC_ARENA_MAX" in os.environ or not _is_glibc():
+        return False
+    return ctypes.CDLL(None).mallopt(M_ARENA_MAX, arenas) == 1
+
+
+def _is_glibc() -> bool:
+    try:
+        return (os.confstr("CS_GNU_LIBC_VERSION") or "").startswith("glibc")
+    except (ValueError, OSError):  # not a GNU system
+        return False
 
 
 def base_url(config: Config) -> str:
@@ -168,6 +195,7 @@ def _gunicorn_app(config: Config, settings: ServerSettings):
         def load_config(self):
             for name, value in gunicorn_options(config, settings).items():
                 self.cfg.set(name, value)
+            self.cfg.set("post_fork", self._worker_started)
             self.cfg.set("post_worker_init", self._worker_ready)
             self.cfg.set("worker_int", self._worker_interrupted)
             self.cfg.set("worker_exit", self._worker_exit)
@@ -176,6 +204,9 @@ def _gunicorn_app(config: Config, settings: ServerSettings):
             app, st = _build(config)
             self.shutdown = _Shutdown(app, st)
             return app
+
+        def _worker_started(self, arbiter, worker):  # in the worker, before the app and its threads
+            limit_malloc_arenas()
 
         def _worker_ready(self, worker):
             shutdown = self.shutdown
