@@ -245,6 +245,11 @@ def test_practice_robots_are_bounded_and_stop_when_unused(world):
         assert gil.still_open()["robot_running"] is True
         time.sleep(1)
     assert gone(pids[fay.robot]), "the unused practice robot still runs"
+    # gil's goes on while the page says so, well past the idle time since its launch
+    until = time.monotonic() + IDLE_S * 1.5
+    while time.monotonic() < until:
+        assert gil.still_open()["robot_running"] is True
+        time.sleep(1)
     assert not gone(pids[gil.robot]) and gil.get(f"/api/teleop/{gil.robot}/state").json()["online"]
     assert fay.get(f"/api/teleop/{fay.robot}/state").status_code == 404  # detached: no robot of that name
     assert not list((world.server.data_dir / "package-data" / "lti" / "robots").glob(f"{fay.robot}-*.sock"))
