@@ -15,7 +15,7 @@ the first viewer that sees it). Prints JSON: medians and spreads over the
 windows, as bench/sim_lab.py does. Counts and time are bounded (at most 500 viewers, 100
 MJPEG viewers, 600 s).
 
-    .venv/bin/python bench/fleet.py [--seconds 30] [--viewers 100] [--mjpeg 0] [--fps 10]
+    .venv/bin/python bench/fleet.py [--seconds 30] [--viewers 100] [--mjpeg 0] [--fps 10] [--server werkzeug]
 """
 
 import argparse
@@ -23,9 +23,6 @@ import json
 import os
 import platform
 import random
-import signal
-import statistics
-import subprocess
 import sys
 import tempfile
 import threading
@@ -36,16 +33,14 @@ import psutil
 import requests
 
 ROOT = Path(__file__).resolve().parent.parent
-BIN = ROOT / ".venv" / "bin"
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 from dashboard.robots.link import RobotLink  # noqa: E402
-from lab_page import MjpegViewer, cli, free_port, start  # noqa: E402  (the same helpers)
+from lab_page import LabDashboard, MjpegViewer  # noqa: E402  (the same start-up and teardown)
 from sim_lab import WINDOW_S, spread  # noqa: E402  (the same statistics)
 
 ROBOTS = 20
 NAMES = ["fleetbot"] + [f"fleetbot{i}" for i in range(2, ROBOTS + 1)]
-PASSWORD = "bench fleet password 42"
 TOGGLED = "fleetbot7"  # the robot whose e-stop the bench toggles once per window
 
 
@@ -124,56 +119,12 @@ def rss_mib(procs: list[psutil.Process]) -> float:
     return total / 2**20
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seconds", type=float, default=30, help="measured time (after a 3 s warm-up), at most 600")
-    ap.add_argument("--viewers", type=int, default=100, help="Fleet pages polling the snapshot (at most 500)")
-    ap.add_argument("--users", type=int, default=10, help="viewer accounts the pages are spread over")
-    ap.add_argument("--poll-s", type=float, default=2.0, help="each page's poll period (the page_poll_s default)")
-    ap.add_argument("--mjpeg", type=int, default=0, help="MJPEG viewers spread over the robots (at most 100)")
-    ap.add_argument("--fps", type=float, default=10, help="each robot camera's frame rate (robot-agent --fps)")
-    args = ap.parse_args()
-    if not (0 < args.seconds <= 600 and 1 <= args.viewers <= 500 and 0 <= args.mjpeg <= 100
-            and 1 <= args.users <= 50 and 0.2 <= args.poll_s <= 60 and 0 < args.fps <= 30):
-        raise SystemExit("out of bounds: 0 < seconds <= 600, 1 <= viewers <= 500, 0 <= mjpeg <= 100, "
-                         "1 <= users <= 50, 0.2 <= poll-s <= 60, 0 < fps <= 30")
-    folder = Path(tempfile.mkdtemp(prefix="fleet-bench-"))
-    data, token_file, map_file = folder / "data", folder / "lab.token", folder / "long_loop.yaml"
-    long_loop(map_file)
-    agent = start([str(BIN / "robot-agent"), "--lab", str(ROBOTS), "--robot", "fleetbot", "--map", str(map_file),
-                   "--fps", str(args.fps), "--listen", f"unix:{folder}/{{robot}}.sock", "--token-file", str(token_file),
-                   "--log-level", "warning"])
-    dashboard, link = None, None
-    stop = threading.Event()
+def measure(stack: LabDashboard, args, stop: threading.Event) -> dict:
+    """The viewers, the MJPEG viewers and the bench's own link on the running lab; the windows' figures."""
+    url, tokens, snap = stack.url, stack.tokens, stack.lab  # snap: the twenty robots online, none e-stopped
+    snapshot_url = f"{url}/api/fleet/robots"
+    link = None
     try:
-        deadline = time.time() + 60
-        while not all((folder / f"{n}.sock").exists() for n in NAMES):
-            if time.time() > deadline or agent.poll() is not None:
-                raise SystemExit("the lab did not start")
-            time.sleep(0.1)
-        tokens = []
-        for i in range(args.users):
-            cli(data, "users", "add", f"viewer{i}", "--role", "viewer", stdin=PASSWORD + "\n")
-            tokens.append(cli(data, "tokens", "create", "--user", f"viewer{i}", "--name", "bench").split()[-1])
-        port = free_port()
-        url = f"http://127.0.0.1:{port}"
-        dashboard = start([str(BIN / "dashboard"), "serve", "--data-dir", str(data), "--port", str(port),
-                           "--robot", ",".join(f"unix:{folder}/{n}.sock" for n in NAMES),
-                           "--robot-token-file", str(token_file), "--log-level", "warning"])
-        snapshot_url = f"{url}/api/fleet/robots"
-        headers = {"Authorization": f"Bearer {tokens[0]}"}
-        snap = None
-        deadline = time.time() + 60
-        while time.time() < deadline:
-            try:
-                snap = requests.get(snapshot_url, headers=headers, timeout=5).json()
-                if len(snap["robots"]) == ROBOTS and all(r["online"] and r["estop"] is False for r in snap["robots"]):
-                    break
-            except (requests.RequestException, ValueError, KeyError):
-                pass
-            time.sleep(0.5)
-        else:
-            raise SystemExit(f"the dashboard does not show the twenty robots online: {snap}")
         mjpeg = []
         cameras = [r["camera"]["camera"] for r in snap["robots"]]
         for k in range(args.mjpeg):  # spread over the robots: viewer k watches robot k mod 20
@@ -187,11 +138,11 @@ def main() -> None:
                    for k in range(args.viewers)]
         for v in viewers:
             v.start()
-        link = RobotLink(f"unix:{folder}/{TOGGLED}.sock", token_file.read_text().strip(), "bench").start()
+        link = RobotLink(stack.sockets()[TOGGLED], stack.token_file.read_text().strip(), "bench").start()
         if not link.wait_online(10):
             raise SystemExit("the bench's own link to the lab did not come up")
-        leader = psutil.Process(dashboard.pid)
-        agent_proc = psutil.Process(agent.pid)
+        leader = psutil.Process(stack.dashboard.pid)
+        agent_proc = psutil.Process(stack.agent.pid)
         time.sleep(3)  # warm up: every page has polled at least once at the default rate
         windows, engaged = [], False
         for _ in range(max(1, int(args.seconds / WINDOW_S))):
@@ -224,7 +175,7 @@ def main() -> None:
             values = [w[key] for w in windows if w[key] is not None]
             return spread(values) if values else None
 
-        print(json.dumps({
+        return {
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": platform.platform(),
             "cores": psutil.cpu_count(), "load_avg_1m_at_end": round(os.getloadavg()[0], 2),
             "robots": ROBOTS, "viewers": args.viewers, "users": args.users, "poll_s": args.poll_s,
@@ -237,19 +188,35 @@ def main() -> None:
             "snapshot_age_ms_p50": over("age_p50_ms"), "snapshot_age_ms_p99": over("age_p99_ms"),
             "estop_first_seen_ms": over("estop_first_seen_ms"),
             "mjpeg_fps_per_viewer": over("mjpeg_fps_per_viewer"),
-        }, indent=2))
+        }
     finally:
         stop.set()
         if link is not None:
             link.stop()
-        for proc in (dashboard, agent):
-            if proc is not None and proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-                try:
-                    proc.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                    proc.wait(timeout=5)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=30, help="measured time (after a 3 s warm-up), at most 600")
+    ap.add_argument("--viewers", type=int, default=100, help="Fleet pages polling the snapshot (at most 500)")
+    ap.add_argument("--users", type=int, default=10, help="viewer accounts the pages are spread over")
+    ap.add_argument("--poll-s", type=float, default=2.0, help="each page's poll period (the page_poll_s default)")
+    ap.add_argument("--mjpeg", type=int, default=0, help="MJPEG viewers spread over the robots (at most 100)")
+    ap.add_argument("--fps", type=float, default=10, help="each robot camera's frame rate (robot-agent --fps)")
+    ap.add_argument("--server", choices=["gunicorn", "werkzeug"], default="gunicorn",
+                    help="the dashboard's server: gunicorn (dashboard serve) or werkzeug (dashboard serve --dev)")
+    args = ap.parse_args()
+    if not (0 < args.seconds <= 600 and 1 <= args.viewers <= 500 and 0 <= args.mjpeg <= 100
+            and 1 <= args.users <= 50 and 0.2 <= args.poll_s <= 60 and 0 < args.fps <= 30):
+        raise SystemExit("out of bounds: 0 < seconds <= 600, 1 <= viewers <= 500, 0 <= mjpeg <= 100, "
+                         "1 <= users <= 50, 0.2 <= poll-s <= 60, 0 < fps <= 30")
+    map_file = Path(tempfile.mkdtemp(prefix="fleet-bench-")) / "long_loop.yaml"
+    long_loop(map_file)
+    with LabDashboard("fleet-bench-", args.fps, lambda r: r["online"] and r["estop"] is False,
+                      "twenty robots online", names=NAMES, agent_args=["--robot", "fleetbot", "--map", str(map_file)],
+                      accounts=[(f"viewer{i}", "viewer") for i in range(args.users)],
+                      snapshot_path="/api/fleet/robots", wait_s=60, server=args.server) as stack:
+        print(json.dumps({"server": args.server, **measure(stack, args, threading.Event())}, indent=2))
 
 
 if __name__ == "__main__":

@@ -57,39 +57,51 @@ def start(cmd: list[str]) -> subprocess.Popen:
 
 
 class LabDashboard:
-    """`robot-agent --lab 3` and a `dashboard serve` linked to its robots, with an operator's API
-    token; ``lab`` is the first Lab snapshot that satisfied ``ready``. Both ended on exit."""
+    """`robot-agent --lab N` (the robots ``names``, three by default) and a `dashboard serve`
+    linked to its robots, with an API token per account of ``accounts`` (``tokens``; ``token``
+    and ``headers`` are the first's, an operator by default); ``lab`` is the first snapshot of
+    ``snapshot_path`` that lists every robot and satisfies ``ready`` for each. Both ended on exit."""
 
-    def __init__(self, prefix: str, fps: int, ready, what: str):
+    def __init__(self, prefix: str, fps: float, ready, what: str, *, names: list[str] = NAMES,
+                 agent_args: list[str] = (), accounts: list[tuple[str, str]] = (("benchop", "operator"),),
+                 snapshot_path: str = "/api/autolab/lab", wait_s: float = 30, server: str = "gunicorn"):
         self.prefix, self.fps, self.ready, self.what = prefix, fps, ready, what
+        self.dev = ["--dev"] if server == "werkzeug" else []  # the development server, for a side-by-side run
+        self.names, self.agent_args, self.accounts = list(names), list(agent_args), list(accounts)
+        self.snapshot_path, self.wait_s = snapshot_path, wait_s
         self.agent = self.dashboard = None
 
     def __enter__(self) -> "LabDashboard":
-        folder = Path(tempfile.mkdtemp(prefix=self.prefix))
+        self.folder = folder = Path(tempfile.mkdtemp(prefix=self.prefix))
         data = folder / "data"
-        self.agent = start([str(BIN / "robot-agent"), "--lab", "3", "--fps", str(self.fps), "--listen",
-                            f"unix:{folder}/{{robot}}.sock", "--token-file", str(folder / "lab.token"),
-                            "--log-level", "warning"])
+        self.token_file = folder / "lab.token"
+        self.agent = start([str(BIN / "robot-agent"), "--lab", str(len(self.names)), *self.agent_args,
+                            "--fps", str(self.fps), "--listen", f"unix:{folder}/{{robot}}.sock",
+                            "--token-file", str(self.token_file), "--log-level", "warning"])
         try:
-            deadline = time.time() + 30
-            while not all((folder / f"{n}.sock").exists() for n in NAMES):
+            deadline = time.time() + self.wait_s
+            while not all((folder / f"{n}.sock").exists() for n in self.names):
                 if time.time() > deadline or self.agent.poll() is not None:
                     raise SystemExit("the lab did not start")
                 time.sleep(0.1)
-            cli(data, "users", "add", "benchop", "--role", "operator", stdin=PASSWORD + "\n")
-            self.token = cli(data, "tokens", "create", "--user", "benchop", "--name", "bench").split()[-1]
+            self.tokens = []
+            for name, role in self.accounts:
+                cli(data, "users", "add", name, "--role", role, stdin=PASSWORD + "\n")
+                self.tokens.append(cli(data, "tokens", "create", "--user", name, "--name", "bench").split()[-1])
+            self.token = self.tokens[0]
             port = free_port()
             self.url = f"http://127.0.0.1:{port}"
-            self.dashboard = start([str(BIN / "dashboard"), "serve", "--data-dir", str(data), "--port", str(port),
-                                    "--robot", ",".join(f"unix:{folder}/{n}.sock" for n in NAMES),
-                                    "--robot-token-file", str(folder / "lab.token"), "--log-level", "warning"])
+            self.dashboard = start([str(BIN / "dashboard"), "serve", *self.dev, "--data-dir", str(data), "--port", str(port),
+                                    "--robot", ",".join(f"unix:{folder}/{n}.sock" for n in self.names),
+                                    "--robot-token-file", str(self.token_file), "--log-level", "warning"])
             self.headers = {"Authorization": f"Bearer {self.token}"}
             self.lab = None
-            deadline = time.time() + 30
+            deadline = time.time() + self.wait_s
             while time.time() < deadline:
                 try:
-                    self.lab = requests.get(f"{self.url}/api/autolab/lab", headers=self.headers, timeout=2).json()
-                    if all(self.ready(r) for r in self.lab["robots"]):
+                    self.lab = requests.get(self.url + self.snapshot_path, headers=self.headers, timeout=5).json()
+                    robots = self.lab["robots"]
+                    if {r["name"] for r in robots} >= set(self.names) and all(self.ready(r) for r in robots):
                         return self
                 except (requests.RequestException, ValueError, KeyError):  # also while gunicorn's worker starts
                     pass
@@ -98,6 +110,10 @@ class LabDashboard:
         except BaseException:
             self.__exit__()
             raise
+
+    def sockets(self) -> dict[str, str]:
+        """robot name -> the address of its link (``unix:...``)."""
+        return {n: f"unix:{self.folder}/{n}.sock" for n in self.names}
 
     def cameras(self) -> dict[str, str]:
         return {r["name"]: r["camera"].split("/", 1)[1] for r in self.lab["robots"]}  # "robot/camera"
