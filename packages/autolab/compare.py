@@ -8,7 +8,7 @@ from __future__ import annotations
 import csv
 import io
 
-from .metrics_service import COUNTED, KEYS, UNITS, ranking, summary
+from .metrics_service import COUNTED, metric_keys, metric_units, ranking, summary
 
 TABLES = ("same_robot", "robots", "labs")
 ALL = "all"
@@ -21,7 +21,7 @@ def samples(job: dict, metrics: dict) -> list[dict]:
 
 
 def _row(group: dict, rows: list[dict]) -> dict:
-    return {"group": group, "n": len(rows), "metrics": {k: summary(r["values"][k] for r in rows) for k in KEYS}}
+    return {"group": group, "n": len(rows), "metrics": {k: summary(r["values"][k] for r in rows) for k in metric_keys()}}
 
 
 def _grouped(all_samples: list[dict], by: tuple[str, ...], pooled: bool) -> list[dict]:
@@ -40,7 +40,7 @@ def repeatability(jobs: list[tuple[dict, dict]]) -> dict:
     pooled = [s for job, metrics in jobs for s in samples(job, metrics)]
     return {
         "jobs": [{**job, "scores": metrics["scores"]} for job, metrics in jobs],
-        "metrics": list(KEYS), "units": UNITS,
+        "metrics": list(metric_keys()), "units": metric_units(),
         "tables": {"same_robot": _grouped(pooled, ("job", "robot"), pooled=False),
                    "robots": _grouped(pooled, ("robot",), pooled=True),
                    "labs": _grouped(pooled, ("lab",), pooled=True)},
@@ -50,13 +50,14 @@ def repeatability(jobs: list[tuple[dict, dict]]) -> dict:
 
 def to_csv(table: dict) -> str:
     """The three tables as one CSV: table, group, n, then mean and std of every metric (with units)."""
+    keys = metric_keys()
     out = io.StringIO()
     writer = csv.writer(out)
-    writer.writerow(["table", "group", "n", *[f"{k} {stat} ({table['units'][k]})" for k in KEYS
+    writer.writerow(["table", "group", "n", *[f"{k} {stat} ({table['units'][k]})" for k in keys
                                               for stat in ("mean", "std")]])
     for name in TABLES:
         for row in table["tables"][name]:
             group = " ".join(f"{k}={v}" for k, v in row["group"].items())
-            cells = [row["metrics"][k][stat] for k in KEYS for stat in ("mean", "std")]
+            cells = [row["metrics"][k][stat] for k in keys for stat in ("mean", "std")]
             writer.writerow([name, group, row["n"], *["" if c is None else f"{c:.6g}" for c in cells]])
     return out.getvalue()

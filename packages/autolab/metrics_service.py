@@ -11,16 +11,35 @@ import statistics
 from pathlib import Path
 from typing import Callable, Iterable
 
-from dashboard.api import maps
+from dashboard import api
 
 from .definitions import Experiment, Role
 
 MPD, MOD = "mpd", "mod"
-KEYS = (*maps.METRIC_KEYS, MPD, MOD)
-UNITS = {**maps.METRIC_UNITS, MPD: "m", MOD: "deg"}
 CACHE_VERSION = 1
 MAP_FILE = "map.json"  # in the job's folder: the map as the robots described it when the job ran
 COUNTED = "completed"  # only completed episodes enter summaries and scores (the others' data is not trusted)
+
+
+# duckietown_map (``api.maps``) is loaded on first use: it brings numpy (~15 MiB), which a started
+# dashboard does not need until a job's metrics are computed (a robot's memory, issue 18)
+def metric_keys() -> tuple[str, ...]:
+    return (*api.maps.METRIC_KEYS, MPD, MOD)
+
+
+def metric_units() -> dict[str, str]:
+    return {**api.maps.METRIC_UNITS, MPD: "m", MOD: "deg"}
+
+
+def __getattr__(name: str):
+    """``maps``, ``KEYS`` and ``UNITS`` as module attributes, loaded when first asked for."""
+    if name == "maps":
+        return api.maps
+    if name == "KEYS":
+        return metric_keys()
+    if name == "UNITS":
+        return metric_units()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def pose_log(poses: list[dict]) -> list[tuple[float, float, float, float]]:
@@ -33,29 +52,29 @@ def pose_log(poses: list[dict]) -> list[tuple[float, float, float, float]]:
     return log
 
 
-def robot_metrics(m: maps.DuckietownMap, poses: list[dict]) -> dict[str, float | None]:
+def robot_metrics(m: api.maps.DuckietownMap, poses: list[dict]) -> dict[str, float | None]:
     """The metrics of one robot's poses [{t, x, y, yaw}] (None where a metric has no value:
     MPD/MOD of a robot that was never in a lane, any metric of fewer than two poses)."""
     log = pose_log(poses)
     if len(log) < 2:
-        return dict.fromkeys(KEYS)
-    values: dict[str, float | None] = dict(maps.episode_metrics(m, log).as_dict())
+        return dict.fromkeys(metric_keys())
+    values: dict[str, float | None] = dict(api.maps.episode_metrics(m, log).as_dict())
     try:
-        deviation = maps.mpd_mod(m, log)
+        deviation = api.maps.mpd_mod(m, log)
         values[MPD], values[MOD] = deviation.mpd, deviation.mod
-    except maps.DeviationError:
+    except api.maps.DeviationError:
         values[MPD] = values[MOD] = None
     return values
 
 
-def robot_series(m: maps.DuckietownMap, poses: list[dict]) -> dict:
+def robot_series(m: api.maps.DuckietownMap, poses: list[dict]) -> dict:
     """Every metric's running total at each pose time, for plots: {t: [...], KEY: [...]}."""
     log = pose_log(poses)
     if len(log) < 2:
-        return {"t": [p["t"] for p in poses], **{k: [0.0] * len(poses) for k in maps.METRIC_KEYS}}
-    series = maps.metric_series(m, log)
+        return {"t": [p["t"] for p in poses], **{k: [0.0] * len(poses) for k in api.maps.METRIC_KEYS}}
+    series = api.maps.metric_series(m, log)
     return {"t": series.t.round(4).tolist(),
-            **{k: [round(v, 6) for v in series.cumulative(k).tolist()] for k in maps.METRIC_KEYS}}
+            **{k: [round(v, 6) for v in series.cumulative(k).tolist()] for k in api.maps.METRIC_KEYS}}
 
 
 def summary(values: Iterable[float | None]) -> dict:
@@ -74,7 +93,7 @@ def scoring(experiment: Experiment, tile_size: float) -> list[dict]:
         return [{"metric": s.metric, "direction": s.direction, "tolerance": s.tolerance, "statistic": s.statistic}
                 for s in experiment.scoring]
     return [{"metric": s.key, "direction": "higher" if s.higher_is_better else "lower", "tolerance": s.tolerance,
-             "statistic": "median"} for s in maps.aido_lf_scores(tile_size)]
+             "statistic": "median"} for s in api.maps.aido_lf_scores(tile_size)]
 
 
 def scores(rules: list[dict], samples: list[dict[str, float | None]]) -> list[dict]:
@@ -93,18 +112,18 @@ def ranking(jobs: dict[str, list[dict]]) -> list[dict]:
     if not jobs:
         return []
     rules = next(iter(jobs.values()))
-    order = [maps.Score(r["metric"], r["direction"] == "higher", r["tolerance"]) for r in rules]
+    order = [api.maps.Score(r["metric"], r["direction"] == "higher", r["tolerance"]) for r in rules]
     values = {name: {r["metric"]: math.nan for r in rules} | {s["metric"]: math.nan if s["value"] is None else s["value"]
                                                             for s in scored}
               for name, scored in jobs.items()}
     return [{"job": r.name, "rank": r.rank, "scores": {k: None if math.isnan(v) else v for k, v in r.scores.items()}}
-            for r in maps.rank(values, order)]
+            for r in api.maps.rank(values, order)]
 
 
 def as_gd1(described: dict) -> dict:
     """A map as a robot describes it, in gd1: the robots give ground tiles an orientation too
     ("floor/E"), which gd1 has only for road tiles."""
-    tiles = [[cell if cell.split("/")[0] in maps.DRIVABLE_KINDS else cell.split("/")[0] for cell in row]
+    tiles = [[cell if cell.split("/")[0] in api.maps.DRIVABLE_KINDS else cell.split("/")[0] for cell in row]
              for row in described["tiles"]]
     return {**described, "tiles": tiles}
 
@@ -124,9 +143,9 @@ class JobMetrics:
         now = self.lab_map()
         return now.describe() if now is not None and now.name == name else None
 
-    def map_of(self, job_id: int, name: str) -> maps.DuckietownMap | None:
+    def map_of(self, job_id: int, name: str) -> api.maps.DuckietownMap | None:
         described = self.described_map(job_id, name)
-        return None if described is None else maps.parse_map(as_gd1(described), name)
+        return None if described is None else api.maps.parse_map(as_gd1(described), name)
 
     def _trajectory(self, episode: dict) -> dict | None:
         path = Path(episode["folder"]) / "trajectory.json"
@@ -176,5 +195,5 @@ class JobMetrics:
                 samples += [robots[name] for name in mine]
         described = self.described_map(job_id, experiment.map) or {}
         rules = scoring(experiment, float(described.get("tile_size", 0.585)))
-        return {"episodes": episodes, "summary": {k: summary(s[k] for s in samples) for k in KEYS},
-                "scores": scores(rules, samples), "active": sorted(active), "units": UNITS}
+        return {"episodes": episodes, "summary": {k: summary(s[k] for s in samples) for k in metric_keys()},
+                "scores": scores(rules, samples), "active": sorted(active), "units": metric_units()}

@@ -7,8 +7,10 @@ from __future__ import annotations
 import secrets
 import threading
 import time
+from typing import TYPE_CHECKING
 
-import jwt
+if TYPE_CHECKING:  # imported where used: PyJWT loads cryptography (~8 MiB) only when a course uses the tool
+    import jwt
 
 CLAIM = "https://purl.imsglobal.org/spec/lti/claim/"
 AGS_CLAIM = "https://purl.imsglobal.org/spec/lti-ags/claim/endpoint"
@@ -30,6 +32,8 @@ class JwksCache:
         self._lock = threading.Lock()
 
     def signing_key(self, jwks_url: str, token: str):
+        import jwt
+
         with self._lock:
             client = self._clients.setdefault(jwks_url, jwt.PyJWKClient(jwks_url, cache_keys=True, lifespan=300,
                                                                         timeout=10))
@@ -43,6 +47,8 @@ class JwksCache:
 
 def validate(id_token: str, platform: dict, nonce: str, jwks: JwksCache) -> dict:
     """The launch's claims, or ``LaunchRefused``."""
+    import jwt
+
     key = jwks.signing_key(platform["jwks_url"], id_token)
     try:
         claims = jwt.decode(
