@@ -10,13 +10,18 @@ SQLite), or in the shared database (PostgreSQL: several dashboard processes behi
 where each change is one write transaction (the database's write lock makes a take atomic
 across processes) and the lease's clock is the wall clock every process shares. A lease held
 through a process that died lapses after the timeout like any other (its robot stopped at once:
-the agent zeroes the motors when that process's link closes)."""
+the agent zeroes the motors when that process's link closes). A request names the process its
+connection is on; a process with requests waiting says it is alive every HEARTBEAT_S, and the
+requests of one silent for longer than the lease timeout are gone (it died: SIGKILL, a crash;
+one that stops the ordinary way drops its connections' requests on the way out)."""
 
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
+import uuid
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from typing import Callable, Iterator
@@ -24,6 +29,10 @@ from typing import Callable, Iterator
 from sqlalchemy import Column, Float, MetaData, String, Table, Text, select
 
 from dashboard.api import Conflict, Forbidden, Migration, NotFound
+
+log = logging.getLogger(__name__)
+HEARTBEAT_S = 1.0  # a process with requests waiting writes its heartbeat this often (timeout >= 5 s)
+FORGET_PROCESSES_S = 24 * 3600  # a process silent this long is forgotten (its requests went long ago)
 
 
 class NoSuchRobot(NotFound):
@@ -42,6 +51,7 @@ class NotAllowed(Forbidden):
 class Request:
     user: str
     connection: str
+    process: str | None = None  # the dashboard process the connection is on (shared leases)
 
 
 @dataclass
@@ -96,10 +106,12 @@ class Leases:
             held_by = lease.holder if lease.holder is not None and lease.connection != connection else None
             if held_by is None:
                 self._hand(lease, user, connection)
-            elif Request(user, connection) not in lease.requests:
-                lease.requests.append(Request(user, connection))
+            elif not any(r.connection == connection and r.user == user for r in lease.requests):
+                lease.requests.append(Request(user, connection, self.store.process))
+                tx.beat(self.wall_clock())  # this process is alive from the moment it asks
             tx.put(robot, lease)  # the request is kept although the answer is an error
         if held_by is not None:
+            self.store.asking()
             raise LeaseHeld(f"{held_by} is driving {robot}; your request was sent")
 
     def grant(self, robot: str, by_connection: str, to: str, may_override: bool) -> None:
@@ -174,6 +186,9 @@ class Leases:
             tx.put(robot, lease)  # memory keeps this object; a database writes it only if changed later
         if lease.holder is not None and self._activity_clock() - lease.last_active > self.timeout_s():
             lease.holder = lease.connection = lease.since = None  # lapsed
+        if any(r.process is not None for r in lease.requests):  # asked through processes that may be gone
+            alive = tx.processes_seen_since(self.wall_clock() - self.timeout_s())
+            lease.requests = [r for r in lease.requests if r.process is None or r.process in alive]
         return lease
 
     def _hand(self, lease: Lease, user: str, connection: str) -> None:
@@ -194,10 +209,17 @@ class MemoryStore:
 
     shared = False
     touch_every_s = 0.0  # every command refreshes the lease
+    process = None  # every connection is this process's
 
     def __init__(self):
         self._leases: dict[str, Lease] = {}
         self._lock = threading.Lock()
+
+    def asking(self) -> None:
+        pass
+
+    def beat(self, at: float) -> None:
+        pass
 
     @contextmanager
     def writing(self) -> Iterator["MemoryStore"]:
@@ -225,11 +247,23 @@ lease_table = Table(
     Column("connection", String(128), nullable=True),
     Column("since", Float, nullable=True),  # wall clock
     Column("last_active", Float, nullable=False),  # wall clock: every process reads the same
-    Column("requests", Text, nullable=False),  # JSON [[user, connection], ...] in the order asked
+    Column("requests", Text, nullable=False),  # JSON [[user, connection, process], ...] in the order asked
+)
+
+# The dashboard processes whose connections asked for control, and when each last said it is
+# alive (wall clock). Its own MetaData: version 1's create_all stays the first table only.
+process_metadata = MetaData()
+process_table = Table(
+    "teleop_processes",
+    process_metadata,
+    Column("process", String(64), primary_key=True),
+    Column("seen_at", Float, nullable=False),
 )
 
 MIGRATIONS = [Migration(1, "control leases shared by dashboard processes",
-                        lambda conn: metadata.create_all(conn))]
+                        lambda conn: metadata.create_all(conn)),
+              Migration(2, "the heartbeats of the processes whose connections ask for control",
+                        lambda conn: process_table.create(conn))]
 
 
 class DatabaseStore:
@@ -240,15 +274,57 @@ class DatabaseStore:
     shared = True
     touch_every_s = 1.0  # a driver's commands refresh the row at most once a second (timeout >= 5 s)
 
-    def __init__(self, db):
-        self.db = db
+    def __init__(self, db, clock: Callable[[], float] = time.time):
+        self.db, self.clock = db, clock  # clock: the wall clock of the heartbeats (the leases' one)
+        self.process = uuid.uuid4().hex  # this process (this store) in requests and heartbeats
         self.seen: dict[str, tuple[object, dict | None]] = {}  # robot -> (change marker, row) last read
+        self.seen_beats: tuple[object, dict[str, float]] | None = None  # (change marker, heartbeats) last read
         self.seen_lock = threading.Lock()
+        self._beating: threading.Thread | None = None
+        self._beat_lock = threading.Lock()
+        self._closed = threading.Event()
 
     @contextmanager
     def writing(self) -> Iterator["_DatabaseTransaction"]:
         with self.db.transaction() as conn:
-            yield _DatabaseTransaction(conn)
+            yield _DatabaseTransaction(conn, self.process)
+
+    def beat(self, at: float | None = None) -> bool:
+        """Say this process is alive (while requests of it wait); False once none does."""
+        with self.writing() as tx:
+            if not tx.asks():
+                tx.forget()
+                return False
+            tx.beat(self.clock() if at is None else at)
+            return True
+
+    def asking(self) -> None:
+        """A connection of this process asked for control: beat until no request of it waits."""
+        with self._beat_lock:
+            if self._beating is None and not self._closed.is_set():
+                self._beating = threading.Thread(target=self._beat_while_asking, name="teleop-heartbeat",
+                                                 daemon=True)
+                self._beating.start()
+
+    def close(self) -> None:
+        """No more heartbeats (the process ends): its waiting requests lapse."""
+        self._closed.set()
+        with self._beat_lock:
+            beating = self._beating
+        if beating is not None:
+            beating.join(10)
+
+    def _beat_while_asking(self) -> None:
+        while not self._closed.wait(HEARTBEAT_S):
+            with self._beat_lock:
+                try:
+                    if self.beat():
+                        continue
+                except Exception:  # the database is away for a moment: try again next time
+                    log.warning("teleop: could not write this process's heartbeat", exc_info=True)
+                    continue
+                self._beating = None  # no request of ours waits; the next one starts a new thread
+                return
 
     @contextmanager
     def reading(self) -> Iterator["_Reads"]:
@@ -289,11 +365,42 @@ class _Reads:
             self._conn = self._connect()
         return {row["robot"]: _lease_of(row) for row in self._conn.execute(select(lease_table)).mappings()}
 
+    def processes_seen_since(self, since: float) -> set[str]:
+        marker = self.store.db.change_marker()  # as get(): read again only after a write
+        with self.store.seen_lock:
+            seen = self.store.seen_beats
+        if marker is None or seen is None or seen[0] != marker:
+            if self._conn is None:
+                self._conn = self._connect()
+            seen = (marker, _heartbeats(self._conn))
+            if marker is not None:
+                with self.store.seen_lock:
+                    self.store.seen_beats = seen
+        return {process for process, at in seen[1].items() if at >= since}
+
 
 class _DatabaseTransaction:
-    def __init__(self, conn):
-        self.conn = conn
+    def __init__(self, conn, process: str | None = None):
+        self.conn, self.process = conn, process
         self._stored: dict[str, tuple] = {}  # what each row held when read, to write only changes
+
+    def processes_seen_since(self, since: float) -> set[str]:
+        return {process for process, at in _heartbeats(self.conn).items() if at >= since}
+
+    def beat(self, at: float) -> None:
+        """This process is alive at ``at`` (and the rows of processes gone long ago go)."""
+        self.conn.execute(process_table.delete().where(process_table.c.seen_at < at - FORGET_PROCESSES_S))
+        found = self.conn.execute(process_table.update().where(process_table.c.process == self.process)
+                                  .values(seen_at=at)).rowcount
+        if not found:
+            self.conn.execute(process_table.insert().values(process=self.process, seen_at=at))
+
+    def asks(self) -> bool:
+        """Whether a request of this process waits in any lease."""
+        return any(r.process == self.process for lease in self.all().values() for r in lease.requests)
+
+    def forget(self) -> None:
+        self.conn.execute(process_table.delete().where(process_table.c.process == self.process))
 
     def get(self, robot: str) -> Lease | None:
         row = self.conn.execute(select(lease_table).where(lease_table.c.robot == robot)).mappings().first()
@@ -319,16 +426,21 @@ class _DatabaseTransaction:
         return lease
 
 
+def _heartbeats(conn) -> dict[str, float]:
+    return {process: at for process, at in conn.execute(select(process_table.c.process, process_table.c.seen_at))}
+
+
 def _lease_of(row) -> Lease:
+    # [user, connection, process]; rows written before processes were named have no process
     return Lease(holder=row["holder"], connection=row["connection"], since=row["since"],
                  last_active=row["last_active"],
-                 requests=[Request(user, conn) for user, conn in json.loads(row["requests"])])
+                 requests=[Request(*asked) for asked in json.loads(row["requests"])])
 
 
 def _row(lease: Lease) -> dict:
     return {"holder": lease.holder, "connection": lease.connection, "since": lease.since,
             "last_active": lease.last_active,
-            "requests": json.dumps([[r.user, r.connection] for r in lease.requests])}
+            "requests": json.dumps([[r.user, r.connection, r.process] for r in lease.requests])}
 
 
 def store_for(db) -> MemoryStore | DatabaseStore:

@@ -11,7 +11,7 @@ import threading
 import time
 
 import pytest
-from helpers import ROOT, PASSWORD
+from helpers import ROOT, PASSWORD, wait_for
 from sqlalchemy import text
 
 from dashboard.auth import audit, embed_links, roles, sessions, setup_link, tokens, users
@@ -209,10 +209,67 @@ def test_lti_launches_written_before_the_user_column_was_renamed_are_kept(db):
     assert store.launch("l1")["user"] == "lti-ada" and store.learner_platform_ids("lti-ada") == [1]
 
 
+_stores: list = []
+
+
+@pytest.fixture(autouse=True)
+def _no_heartbeat_outlives_its_test():
+    yield
+    while _stores:
+        _stores.pop().close()
+
+
 def _leases(db, clock, timeout=30.0):
     """What one dashboard process makes (its own object, the shared database)."""
+    store = lease.DatabaseStore(db, clock=clock)
+    _stores.append(store)
     return lease.Leases(exists=lambda robot: robot == "bot", timeout_s=lambda: timeout, clock=time.monotonic,
-                        wall_clock=clock, store=lease.DatabaseStore(db))
+                        wall_clock=clock, store=store)
+
+
+def test_the_requests_of_a_process_that_died_are_gone_after_the_lease_timeout(db):
+    migrate(db, "teleop", lease.MIGRATIONS)
+    clock = Clock()
+    a, b, c = _leases(db, clock, timeout=5), _leases(db, clock, timeout=5), _leases(db, clock, timeout=5)
+    a.acquire("bot", "ada", "sid-a")
+    for who, process in (("bob", b), ("cy", c)):
+        with pytest.raises(lease.LeaseHeld):
+            process.acquire("bot", who, f"sid-{who}")
+    for _ in range(4):  # ada drives; both processes that asked are alive (their heartbeats)
+        clock.now += 2
+        assert a.touch("bot", "sid-a")
+        assert b.store.beat() and c.store.beat()
+    assert a.view("bot")["requests"] == ["bob", "cy"]
+    b.store.close()  # b dies: no heartbeat any more
+    for _ in range(3):
+        clock.now += 2
+        assert a.touch("bot", "sid-a") and c.store.beat()
+    assert a.view("bot") == {"holder": "ada", "since": 1_800_000_000.0, "requests": ["cy"]}  # 6 s > 5 s
+    assert c.view("bot")["requests"] == ["cy"]
+    with pytest.raises(lease.NotAllowed, match="bob has not asked"):
+        a.grant("bot", "sid-a", "bob", may_override=False)
+    a.grant("bot", "sid-a", "cy", may_override=False)
+    assert c.holds("bot", "sid-cy") and a.view("bot")["requests"] == []
+    assert not c.store.beat()  # nothing of c waits any more: its heartbeat stops
+
+
+def test_a_process_that_asked_beats_on_its_own_until_nothing_of_it_waits(db):
+    """Real heartbeats (every HEARTBEAT_S): a request outlives the timeout while its process is
+    alive, and the heartbeat thread ends once the request is gone."""
+    migrate(db, "teleop", lease.MIGRATIONS)
+    a, b = (lease.Leases(exists=lambda robot: robot == "bot", timeout_s=lambda: 5.0,
+                         store=lease.DatabaseStore(db)) for _ in range(2))
+    _stores.extend([a.store, b.store])
+    a.acquire("bot", "ada", "sid-a")
+    with pytest.raises(lease.LeaseHeld):
+        b.acquire("bot", "bob", "sid-b")
+    deadline = time.monotonic() + 8  # longer than the timeout: only the heartbeats keep bob's request
+    while time.monotonic() < deadline:
+        assert a.touch("bot", "sid-a") and a.view("bot")["requests"] == ["bob"]
+        time.sleep(0.5)
+    assert b.dropped("sid-b") == []
+    assert wait_for(lambda: not any(t.name == "teleop-heartbeat" and t.is_alive() for t in threading.enumerate()),
+                    10 * lease.HEARTBEAT_S)
 
 
 def test_a_lease_is_shared_by_processes_through_the_database(db):
