@@ -6,7 +6,12 @@ which shares libraries fairly) once a second, of each process and its children: 
 is gunicorn's master and its one worker (both counted; each listed). The viewer is real Chromium (Debian's) on the
 home page, logged in. The ROS agent runs inside scripts/netns-run (needs root and rclpy).
 
-    .venv/bin/python bench/footprint.py [--settle 15] [--samples 10] [--no-ros]
+With --robot-install the dashboard rows are measured a second time with the libraries that only
+the bench, scale and test extras install (aiohttp, redis, websocket-client) made unimportable
+(bench/footprint_site), as on a robot installed without them: python-engineio and
+python-socketio import them whenever they are present.
+
+    .venv/bin/python bench/footprint.py [--settle 15] [--samples 10] [--no-ros] [--robot-install]
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ def memory_mib(pid: int) -> tuple[float, float]:
     return sum(r for r, _ in each), sum(p for _, p in each)
 
 
+EXTRAS_ONLY = "aiohttp,redis,websocket"  # [bench], [scale], [test]: not on a robot
 HEAVY = {"numpy": "/numpy/", "OpenCV": "/cv2/", "rerun": "/rerun_bindings/", "cryptography": "/cryptography/",
          "rclpy": "/rclpy/"}
 
@@ -176,6 +182,8 @@ def main() -> int:
     parser.add_argument("--settle", type=float, default=15, help="seconds idle before sampling")
     parser.add_argument("--samples", type=int, default=10, help="one per second")
     parser.add_argument("--no-ros", action="store_true", help="skip the ROS-backed agent")
+    parser.add_argument("--robot-install", action="store_true",
+                        help="also measure the dashboard without the extras' libraries (as on a robot)")
     args = parser.parse_args()
     results = {}
     with tempfile.TemporaryDirectory(prefix="footprint-") as tmp:
@@ -188,6 +196,10 @@ def main() -> int:
                         "dashboard without autolab, one viewer": {"DASHBOARD_DISABLED_PACKAGES": '["autolab"]'},
                         "dashboard without autolab and diagnostics, one viewer":
                             {"DASHBOARD_DISABLED_PACKAGES": '["autolab", "diagnostics"]'}}
+            if args.robot_install:
+                robot = {"PYTHONPATH": str(ROOT / "bench" / "footprint_site"), "FOOTPRINT_UNINSTALLED": EXTRAS_ONLY}
+                variants.update({f"{name}, robot install (no {EXTRAS_ONLY})": {**env, **robot}
+                                 for name, env in list(variants.items())})
             for k, (name, env) in enumerate(variants.items()):
                 results[name] = dashboard_with_viewer(tmp / f"dash{k}", tmp / "agent", args.settle, args.samples, env)
             results["sim agent, dashboard linked"] = sample(agent.pid, 0, args.samples)
@@ -199,10 +211,13 @@ def main() -> int:
             else:
                 results["ros agent, one link client"] = ros_agent(tmp, args.settle, args.samples)
     print(json.dumps(results, indent=2))
-    print("\n| process | RSS median (MiB) | RSS max | PSS | heavy libraries loaded |\n|---|---|---|---|---|")
+    print("\n| process | RSS median (MiB) | RSS max | RSS per process | PSS | heavy libraries loaded |\n"
+          "|---|---|---|---|---|---|")
     for name, r in results.items():
         if "rss_mib" in r:
-            print(f"| {name} | {r['rss_mib']} | {r['rss_max_mib']} | {r['pss_mib']} | {', '.join(r['loaded']) or '-'} |")
+            each = " + ".join(str(v) for v in r["rss_per_process_mib"])
+            print(f"| {name} | {r['rss_mib']} | {r['rss_max_mib']} | {each} | {r['pss_mib']} | "
+                  f"{', '.join(r['loaded']) or '-'} |")
     return 0
 
 
