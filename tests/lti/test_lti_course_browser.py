@@ -73,6 +73,13 @@ def tool_frame(page, timeout_s: float = 60):
         frame = page.wait_for_selector("#tool").content_frame()
         if frame is not None and urllib.parse.urlsplit(frame.url).path == "/lti/launch/confirm":
             break
+        # under load the element's frame went on reporting the platform's /auth page once the
+        # launch had been accepted (the server's log had it): the page's own list of its frames
+        found = next((f for f in page.frames if f.parent_frame == page.main_frame
+                      and urllib.parse.urlsplit(f.url).path == "/lti/launch/confirm"), None)
+        if found is not None:
+            frame = found
+            break
         if time.time() > deadline:
             pytest.fail(f"the tool's frame stayed on {frame.url if frame else None}")  # (evaluate would wait)
         page.wait_for_timeout(200)
