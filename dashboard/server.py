@@ -52,6 +52,7 @@ class ServerSettings:
         return 2 * self.threads
 
 
+DISCONNECT_WAIT_S = 2.0  # at SIGTERM, for engine.io to close every client before the packages stop
 MALLOC_ARENAS = 2  # glibc malloc arenas of the worker: the main one and one for all threads
 M_ARENA_MAX = -8  # mallopt's parameter number, from glibc's <malloc.h>
 
@@ -138,13 +139,25 @@ class _Shutdown:
             self._rest.start()
 
     def _end_sessions(self) -> None:
+        # engine.io's disconnect waits until each client's writer thread has sent the close; a
+        # client whose connection was ending at that moment has no writer left, and the wait
+        # never returns (seen at SIGTERM with a camera watcher), so it is bounded: the packages'
+        # shutdown, which ends the camera streams, must not wait on it
+        disconnecting = threading.Thread(target=self._disconnect_clients, name="disconnect", daemon=True)
+        disconnecting.start()
+        disconnecting.join(DISCONNECT_WAIT_S)
+        if disconnecting.is_alive():
+            print(f"Socket.IO clients disconnected, but for one still closing after {DISCONNECT_WAIT_S} s",
+                  file=sys.stderr, flush=True)
+        with self.app.app_context():  # package hooks may use their services (robots, settings)
+            self.st.registry.shutdown()
+
+    def _disconnect_clients(self) -> None:
         try:
             self.st.socketio.server.eio.disconnect()  # every client of this process
             print("Socket.IO clients disconnected", file=sys.stderr, flush=True)
         except Exception:
             log.exception("disconnecting the Socket.IO clients failed")
-        with self.app.app_context():  # package hooks may use their services (robots, settings)
-            self.st.registry.shutdown()
 
     def finish(self) -> None:
         """Last: after the server stopped serving."""
