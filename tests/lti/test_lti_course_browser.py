@@ -268,6 +268,7 @@ def test_someone_elses_launch_posted_into_the_frame_is_refused(course, chromium)
 
 def test_a_desktop_exercise_opens_a_desktop_with_its_tools(course, chromium):
     import os
+    import re
     import subprocess
 
     import psutil
@@ -296,7 +297,7 @@ def test_a_desktop_exercise_opens_a_desktop_with_its_tools(course, chromium):
                     pass
             return found
 
-        display = next(a for a in descendants()["Xvfb"] if a.startswith(":"))
+        display = next(a for a in descendants()["Xtigervnc"] if a.startswith(":"))
 
         def windows() -> str:
             return subprocess.run(["xwininfo", "-root", "-tree"], capture_output=True, text=True, timeout=10,
@@ -304,5 +305,16 @@ def test_a_desktop_exercise_opens_a_desktop_with_its_tools(course, chromium):
 
         assert wait_for(lambda: "xterm" in windows() and "pcmanfm" in windows(), 30, 0.5), windows()
         assert "openbox" in descendants()
+
+        def screen() -> list[int] | None:  # the X screen's size, as X clients see it
+            found = re.search(r"dimensions:\s+(\d+)x(\d+) pixels", subprocess.run(
+                ["xdpyinfo"], capture_output=True, text=True, timeout=10, env={**os.environ, "DISPLAY": display}).stdout)
+            return [int(found[1]), int(found[2])] if found else None
+
+        # sized to the viewer: the X screen takes the desktop window's size, and follows it
+        view = "[document.getElementById('noVNC_container').clientWidth, document.getElementById('noVNC_container').clientHeight]"
+        assert wait_for(lambda: screen() == desktop.evaluate(view), 20, 0.2), (screen(), desktop.evaluate(view))
+        desktop.set_viewport_size({"width": 900, "height": 700})
+        assert wait_for(lambda: screen() == [900, 700] == desktop.evaluate(view), 20, 0.2), (screen(), desktop.evaluate(view))
     finally:
         context.close()
