@@ -139,9 +139,9 @@ def test_sigterm_stops_the_robot_first_and_exits_cleanly_within_the_graceful_tim
     log = list(server.lines)
     assert rc == 0, "\n".join(log)
     assert stopped_after < 1.0, stopped_after
-    # SIGTERM to the group once held the worker to its graceful timeout in a clean-clone run
-    # (8.09 s, robot stopped in 0.03 s): a request kept running; open, see the session note
-    assert exited_after < GRACEFUL_S + (2 if how == "group" else 0), (exited_after, "\n".join(log))
+    # a client closing at SIGTERM once held the worker to its graceful timeout (8.09 s): engine.io's
+    # disconnect waited on it forever (dashboard/server.py bounds it now)
+    assert exited_after < GRACEFUL_S, (exited_after, "\n".join(log))
     assert driver.closed_at is not None  # the session was ended, not left to the timeout
 
     def at(text: str) -> int:
