@@ -4,6 +4,7 @@ period and per kind of viewer (which links they may follow), not once per reques
 
 from __future__ import annotations
 
+import hashlib
 import json
 import threading
 
@@ -81,17 +82,19 @@ class Encoded:
         self._seq: int | None = None
         self._bodies: dict[tuple, bytes] = {}
 
-    def body(self, snapshot: dict, key: tuple, urls_for) -> bytes:
+    def body(self, snapshot: dict, key: tuple, urls_for, names: frozenset[str]) -> bytes:
+        """``names``: the robots this viewer may see (all of them, but for a robot scope)."""
         with self._lock:
             if self._seq != snapshot["seq"]:
                 self._seq, self._bodies = snapshot["seq"], {}
-            body = self._bodies.get(key)
+            body = self._bodies.get((key, names))
             if body is None:
-                shown = {**snapshot, "robots": [{**r, "urls": urls_for(r)} for r in snapshot["robots"]]}
+                shown = {**snapshot, "robots": [{**r, "urls": urls_for(r)} for r in snapshot["robots"]
+                                                if r["name"] in names]}
                 # validated once per snapshot and kind: the OpenAPI document stays truthful
                 body = json.dumps(SNAPSHOT.dump_python(SNAPSHOT.validate_python(shown), mode="json"),
                                   separators=(",", ":")).encode()
-                self._bodies[key] = body
+                self._bodies[key, names] = body
             return body
 
 
@@ -129,8 +132,11 @@ def create_blueprint(package, watcher: FleetWatcher) -> ApiBlueprint:
         if snapshot is None:
             raise Unavailable("the fleet's state is not read yet, try again", code="not_ready")
         key, urls_for = robot_urls(package)
-        body = encoded.body(snapshot, key, urls_for)
-        tag = f'{snapshot["seq"]}-{int(key[0])}{int(key[1])}'
+        # the snapshot is everyone's; in a request, package.robots are the viewer's (a robot scope)
+        names = frozenset(link.name for link in package.robots.links) if package.robots else frozenset()
+        body = encoded.body(snapshot, key, urls_for, names)
+        scope = hashlib.sha256("\n".join(sorted(names)).encode()).hexdigest()[:8]
+        tag = f'{snapshot["seq"]}-{int(key[0])}{int(key[1])}-{scope}'
         headers = {"ETag": f'"{tag}"', "Cache-Control": "no-cache"}
         if request.if_none_match.contains(tag):
             return Response(status=304, headers=headers)

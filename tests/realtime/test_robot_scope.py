@@ -72,6 +72,19 @@ def test_the_robot_outside_the_scope_is_not_found_on_rest_routes(two_robots):
     assert f"/api/teleop/{ALPHA}/state" in page and BETA not in page
 
 
+def test_the_fleet_snapshot_shows_a_scoped_principal_only_its_robots(two_robots):
+    app = two_robots
+
+    def names(who: str):
+        reply = _get(app, who, "/api/fleet/robots")
+        return sorted(r["name"] for r in reply.json["robots"]) if reply.status_code == 200 else None
+
+    assert wait_for(lambda: names("olga") == [ALPHA, BETA], 20), names("olga")
+    assert names("learner") == [ALPHA]  # the same shared snapshot, cut to the learner's scope
+    olga_tag = _get(app, "olga", "/api/fleet/robots").headers["ETag"]
+    assert _get(app, "learner", "/api/fleet/robots").headers["ETag"] != olga_tag  # no 304 across scopes
+
+
 def test_the_robot_outside_the_scope_is_not_found_on_socketio(two_robots):
     app = two_robots
     teleop, camera = _sio(app, "learner", "/teleop"), _sio(app, "learner", "/camera")
