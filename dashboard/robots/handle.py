@@ -19,6 +19,7 @@ from robot_link.protocol import Data, DriveAck, Event
 class Robot(Protocol):
     name: str  # the robot's name (from its description; the address until it has answered)
     address: str  # unix:PATH or tcp:HOST:PORT
+    attached: bool  # linked while running by a package that started its agent (dashboard.api.attach_robot)
     online: bool
     description: dict[str, Any]  # name, type, backend, capabilities, cameras, streams, ...
     latest: dict[str, Data]  # stream -> its newest value (read only)

@@ -52,6 +52,7 @@ class RobotLink:
         if needs_tls and tls is None and trust is None:
             raise ValueError(f"{address}: a tls: robot needs a pinned fingerprint or a CA to trust")
         self.on_change = on_change or (lambda link: None)
+        self.attached = False  # True for a package's own agent (Robots.connect), not a configured robot
         self.description: dict[str, Any] = {}
         self.online = False
         self.last_error: str | None = None

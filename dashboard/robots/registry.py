@@ -66,6 +66,7 @@ class Robots:
         """A link to the agent at ``address`` (a package's own agent), added and, once the
         dashboard's links run, connecting. An address already linked is refused."""
         link = RobotLink(address, token, "dashboard", on_change=self.on_change)
+        link.attached = True
         self.add(link)
         return link
 

@@ -24,7 +24,9 @@ class Console:
         self.package = package
         self.store = Store(package.db)
         self.lab_config = LabConfig(package.data_dir / "lab.toml")
-        self.lab = Lab(lambda: package.robots.links if package.robots else [])
+        # the lab's robots are the configured ones: an agent another package started for its own
+        # use (an LTI learner's practice robot) is not the lab's to run experiments on
+        self.lab = Lab(lambda: [link for link in package.robots.links if not link.attached] if package.robots else [])
         self.jobs = Jobs(self.store, self.experiments, self.agents)
         self.jobs_dir = package.data_dir / "jobs"
         self.metrics = JobMetrics(self.store, self.jobs_dir, self.lab.map)

@@ -138,6 +138,9 @@ def test_a_robot_attached_while_running_is_pushed_only_to_those_who_may_see_it(t
         seen_by_learner = pushed(learner)
         assert seen_by_learner and all(names == [ALPHA] for names in seen_by_learner), seen_by_learner
         assert GAMMA not in [r["name"] for r in _get(app, "learner", "/api/robots").json]
+        # the Autolab's lab is the configured robots: a package's own agent is not its to run experiments on
+        lab = _get(app, "olga", "/api/autolab/lab")
+        assert lab.status_code == 200 and sorted(r["name"] for r in lab.json["robots"]) == [ALPHA, BETA], lab.json
         # once the scope names it, the learner reaches it (a scope is names, not a list frozen at login)
         st = app.extensions["robot_dashboard"]
         users.set_robot_scope(st.db, "lti-learner", [ALPHA, GAMMA])
