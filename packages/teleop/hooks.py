@@ -34,6 +34,7 @@ class Settings(BaseModel):
     max_speed: float = Field(0.5, gt=0, le=2.0, title="Maximum speed (m/s)")
     max_turn: float = Field(4.0, gt=0, le=10.0, title="Maximum turn rate (rad/s)")
     lease_timeout_s: float = Field(30, ge=5, le=3600, title="Control lease lapses after (s) without commands")
+    hand_on: bool = Field(False, title="When the driver releases or leaves, the first who asked drives next (a queue)")
     stale_video_s: float = Field(0.5, ge=0.1, le=5, title="Hold motion when the video is older than (s)")
     max_rtt_ms: float = Field(250, ge=10, le=5000, title="Hold motion when the link round trip exceeds (ms)")
     command_rate_hz: float = Field(20, ge=5, le=30, title="Commands per second while driving")
@@ -142,7 +143,8 @@ class Teleop:
         self.pkg = package
         self.leases = Leases(exists=lambda robot: self.link(robot) is not None,
                              timeout_s=lambda: self.settings.lease_timeout_s, clock=clock,
-                             store=lease.store_for(package.db))  # shared by dashboard processes on PostgreSQL
+                             store=lease.store_for(package.db),  # shared by dashboard processes on PostgreSQL
+                             hand_on=lambda: self.settings.hand_on)
         self.connections = Connections(command_rate=lambda: self.settings.command_rate_hz * COMMAND_FACTOR,
                                        input_rate=lambda: self.settings.command_rate_hz * INPUT_FACTOR, clock=clock)
         self.files = RecordingFiles(Path(package.data_dir) / "recordings")

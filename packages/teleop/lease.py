@@ -77,8 +77,11 @@ class Leases:
 
     def __init__(self, exists: Callable[[str], bool], timeout_s: Callable[[], float],
                  clock: Callable[[], float] = time.monotonic, wall_clock: Callable[[], float] = time.time,
-                 store: "MemoryStore | DatabaseStore | None" = None):
+                 store: "MemoryStore | DatabaseStore | None" = None, hand_on: Callable[[], bool] = lambda: False):
+        """``hand_on()``: when the driver releases or leaves, the lease goes to the first who
+        asked for it (a queue), instead of staying free with the requests listed."""
         self.exists, self.timeout_s, self.clock, self.wall_clock = exists, timeout_s, clock, wall_clock
+        self.hand_on = hand_on
         self.store = store or MemoryStore()
         # a lease shared by processes is timed by the clock they share
         self._activity_clock = wall_clock if self.store.shared else clock
@@ -157,7 +160,7 @@ class Leases:
             lease = self._lease(tx, robot)
             if not _drives(lease, connection):
                 return False
-            lease.holder = lease.connection = lease.since = None
+            self._free(lease)
             tx.put(robot, lease)
             return True
 
@@ -170,7 +173,7 @@ class Leases:
                 lease.requests = [r for r in lease.requests if r.connection != connection]
                 drove = lease.holder is not None and lease.connection == connection
                 if drove:
-                    lease.holder = lease.connection = lease.since = None
+                    self._free(lease)
                     robots.append(robot)
                 if drove or len(lease.requests) != before:
                     tx.put(robot, lease)
@@ -190,6 +193,13 @@ class Leases:
             alive = tx.processes_seen_since(self.wall_clock() - self.timeout_s())
             lease.requests = [r for r in lease.requests if r.process is None or r.process in alive]
         return lease
+
+    def _free(self, lease: Lease) -> None:
+        """The driver is gone: free, or with ``hand_on`` the next in the queue drives."""
+        lease.holder = lease.connection = lease.since = None
+        if self.hand_on() and lease.requests:
+            first = lease.requests[0]
+            self._hand(lease, first.user, first.connection)
 
     def _hand(self, lease: Lease, user: str, connection: str) -> None:
         if lease.connection != connection or lease.holder is None:

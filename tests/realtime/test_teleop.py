@@ -280,3 +280,27 @@ def test_teleop_actions_are_audited_as_the_socket_principal(robot_app):
     entries = audit_log.recent(robot_app.extensions["robot_dashboard"].db, 20)
     actors = {e["action"]: e["actor"] for e in entries if e["action"].startswith("teleop_")}
     assert actors == {"teleop_acquire": "operator", "teleop_estop": "operator", "teleop_clear_estop": "operator"}
+
+
+def test_with_hand_on_the_first_who_asked_is_told_it_drives_when_the_driver_releases(robot_app):
+    """The teleop setting ``hand_on`` (a queue, e.g. for a course's shared robot): the driver
+    releases, and the connection that asked first is pushed a state that says it drives."""
+    client = robot_app.test_client()
+    admin = {"Authorization": f"Bearer {robot_app.tokens['admin']}"}
+    put = client.put("/api/core/settings/teleop", json={"hand_on": True}, headers=admin)
+    assert put.status_code == 200, put.json
+    first, second = sio(robot_app, "operator"), sio(robot_app, "admin")
+    try:
+        assert call(first, "acquire", {"robot": ROBOT})["ok"]
+        assert call(second, "join", {"robot": ROBOT})["ok"]
+        assert call(second, "acquire", {"robot": ROBOT})["error"]["code"] == "lease_held"
+        second.get_received("/teleop")
+        assert call(first, "release", {"robot": ROBOT})["ok"]
+        pushed = [m["args"][0]["lease"] for m in second.get_received("/teleop") if m["name"] == "state"]
+        assert pushed and pushed[-1]["holder"] == "admin" and pushed[-1]["yours"] is True, pushed
+        assert call(second, "drive", {"robot": ROBOT, "v": 0.1, "omega": 0, "seq": 1})["held"] is None
+        assert call(first, "drive", {"robot": ROBOT, "v": 0.1, "omega": 0, "seq": 1})["error"]["code"] == "not_driver"
+    finally:
+        client.put("/api/core/settings/teleop", json={"hand_on": False}, headers=admin)
+        first.disconnect(namespace="/teleop")
+        second.disconnect(namespace="/teleop")

@@ -135,3 +135,25 @@ def test_a_connection_is_bounded_in_commands_and_in_events(clock):
     assert sum(conn.inputs.take() for _ in range(1000)) == 160  # two seconds' worth, then it floods
     clock.now += 1
     assert sum(conn.commands.take() for _ in range(100)) == 30
+
+
+def test_with_hand_on_the_first_who_asked_drives_when_the_driver_releases_or_leaves(clock):
+    queue = lease.Leases(exists=lambda robot: robot == "bot", timeout_s=lambda: 30.0, clock=clock,
+                         wall_clock=lambda: 5.0, hand_on=lambda: True)
+    queue.acquire("bot", "ada", "a")
+    for user, tab in (("bob", "b"), ("cy", "c")):
+        with pytest.raises(lease.LeaseHeld):
+            queue.acquire("bot", user, tab)
+    assert queue.release("bot", "a")
+    assert queue.holds("bot", "b") and queue.view("bot") == {"holder": "bob", "since": 5.0, "requests": ["cy"]}
+    assert queue.dropped("b") == ["bot"]  # bob's tab closed: cy is next
+    assert queue.holds("bot", "c") and queue.view("bot")["requests"] == []
+    assert queue.release("bot", "c") and queue.view("bot")["holder"] is None  # nobody waits: free
+
+
+def test_without_hand_on_a_released_lease_stays_free_with_its_requests(leases):
+    leases.acquire("bot", "ada", "a")
+    with pytest.raises(lease.LeaseHeld):
+        leases.acquire("bot", "bob", "b")
+    assert leases.release("bot", "a")
+    assert leases.view("bot") == {"holder": None, "since": None, "requests": ["bob"]}
