@@ -116,6 +116,11 @@ class Postgres:
             conn.execute(f'CREATE DATABASE "{name}"')
         return f"postgresql+psycopg://{self.ROLE}@127.0.0.1:{self.port}/{name}"
 
+    def new_database(self) -> str:
+        """A new, empty database of a name not used before on this server; its SQLAlchemy URL."""
+        self._made = getattr(self, "_made", 0) + 1
+        return self.create_database(f"t{self._made}")
+
     def stop(self) -> None:
         stop_group(self.proc)  # SIGTERM: PostgreSQL's smart shutdown, then SIGKILL after 10 s
         shutil.rmtree(self.folder, ignore_errors=True)

@@ -19,7 +19,6 @@ from dashboard.storage import Database, migrate
 from dashboard.storage.migrations import current_version
 from dashboard.storage.schema import CORE_MIGRATIONS
 
-from services import Postgres, missing_binaries
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -35,27 +34,6 @@ def _load(package: str, name: str):
 lease = _load("teleop", "lease")
 autolab_store = _load("autolab", "store")
 lti_store = _load("lti", "store")
-
-
-@pytest.fixture(scope="module")
-def postgres():
-    missing = missing_binaries()
-    if missing:
-        pytest.fail(f"missing {', '.join(missing)}: run `make test` (it installs Debian's postgresql as root)")
-    server = Postgres()
-    yield server
-    server.stop()
-
-
-_names = iter(range(10_000))
-
-
-@pytest.fixture(params=["sqlite", "postgresql"])
-def url(request, tmp_path):
-    """A new, empty database of each kind."""
-    if request.param == "sqlite":
-        return f"sqlite:///{tmp_path / 'd.db'}"
-    return request.getfixturevalue("postgres").create_database(f"t{next(_names)}")
 
 
 @pytest.fixture
@@ -332,7 +310,7 @@ def test_of_many_concurrent_takes_in_two_processes_exactly_one_wins(db):
 def test_postgres_write_transactions_are_serialized(postgres):
     """The rule the code above relies on: a read-then-write transaction never interleaves with
     another writer (PostgreSQL: the advisory lock every write transaction takes first)."""
-    db = Database(postgres.create_database(f"t{next(_names)}"))
+    db = Database(postgres.new_database())
     with db.transaction() as conn:
         conn.execute(text("CREATE TABLE counter (n INTEGER NOT NULL)"))
         conn.execute(text("INSERT INTO counter VALUES (0)"))
@@ -363,7 +341,7 @@ def full_app_on_postgres(postgres, tmp_path_factory):
     from dashboard.config import load_config
 
     app = create_app(load_config(tmp_path_factory.mktemp("full"),
-                                 database_url=postgres.create_database(f"t{next(_names)}")))
+                                 database_url=postgres.new_database()))
     st = app.extensions["robot_dashboard"]
     yield st
     st.registry.shutdown()
@@ -379,7 +357,7 @@ def test_every_bundled_package_migrates_and_starts_on_postgresql(full_app_on_pos
 def test_postgres_reads_are_read_only_and_writes_wait_at_most_the_lock_timeout(postgres):
     from sqlalchemy.exc import DBAPIError, OperationalError
 
-    db = Database(postgres.create_database(f"t{next(_names)}"))
+    db = Database(postgres.new_database())
     with db.transaction() as conn:
         conn.execute(text("CREATE TABLE t (n INTEGER)"))
     with pytest.raises(DBAPIError, match="read-only transaction"):
@@ -413,7 +391,7 @@ def test_postgres_reads_are_read_only_and_writes_wait_at_most_the_lock_timeout(p
 def test_the_postgres_change_marker_moves_with_writes_only(postgres):
     """socket_principal reuses a resolved principal while the marker stands still: it must move
     when any process commits a write, and should stand still while only reads run."""
-    url = postgres.create_database(f"t{next(_names)}")
+    url = postgres.new_database()
     here, elsewhere = Database(url), Database(url)  # two processes' handles
     with elsewhere.transaction() as conn:
         conn.execute(text("CREATE TABLE t (n INTEGER)"))

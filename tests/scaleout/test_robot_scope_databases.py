@@ -11,30 +11,12 @@ from dashboard.auth import roles, sessions, tokens, users
 from dashboard.storage import Database, migrate
 from dashboard.storage.schema import CORE_MIGRATIONS
 
-from services import Postgres, missing_binaries
 
 pytestmark = pytest.mark.timeout(300)
 
 
-@pytest.fixture(scope="module")
-def postgres():
-    missing = missing_binaries()
-    if missing:
-        pytest.fail(f"missing {', '.join(missing)}: run `make test` (it installs Debian's postgresql as root)")
-    server = Postgres()
-    yield server
-    server.stop()
-
-
-_names = iter(range(10_000))
-
-
-@pytest.fixture(params=["sqlite", "postgresql"])
-def db(request, tmp_path):
-    if request.param == "sqlite":
-        url = f"sqlite:///{tmp_path / 'd.db'}"
-    else:
-        url = request.getfixturevalue("postgres").create_database(f"scope{next(_names)}")
+@pytest.fixture
+def db(url):
     database = Database(url)
     migrate(database, "core", CORE_MIGRATIONS)
     roles.ensure_builtin_roles(database)
