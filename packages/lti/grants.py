@@ -28,6 +28,7 @@ class Grant:
     role: str
     permissions: frozenset[str]  # what the learner's credential holds
     withheld: frozenset[str]  # declared by the exercise, but not in the platform's learner role
+    turned_off: frozenset[str] = frozenset()  # declared, but off on this dashboard (the host desktop)
 
 
 def declared(exercise: Exercise) -> set[str]:
@@ -42,11 +43,17 @@ def role_name(platform_id: int, exercise_id: str) -> str:
     return "lti-" + hashlib.sha256(f"{platform_id}\n{exercise_id}".encode()).hexdigest()[:12]
 
 
-def ensure(platform: dict, exercise: Exercise) -> Grant:
-    """The exercise's role for this platform's learners, created or brought up to date."""
+HOST_DESKTOP = ("ide.desktop",)  # the exercise desktop runs as the dashboard's user: off unless allowed
+
+
+def ensure(platform: dict, exercise: Exercise, learner_desktop: bool = False) -> Grant:
+    """The exercise's role for this platform's learners, created or brought up to date; the
+    desktop only with the package's ``learner_desktop`` setting (it is not isolated per learner)."""
     known = {p["name"] for p in admin.accounts.permission_catalogue()}
     ceiling = set(admin.accounts.get_role(platform["learner_role"])["permissions"])
     wanted = declared(exercise) & known  # a page of a package that is not installed: nothing to grant
+    turned_off = set() if learner_desktop else wanted & set(HOST_DESKTOP)
+    wanted -= turned_off
     granted, withheld = wanted & ceiling, wanted - ceiling
     name = role_name(platform["id"], exercise.id)
     if not admin.accounts.role_exists(name):
@@ -58,4 +65,4 @@ def ensure(platform: dict, exercise: Exercise) -> Grant:
                 raise
     if set(admin.accounts.get_role(name)["permissions"]) != granted:
         admin.accounts.set_role_permissions(None, name, sorted(granted))
-    return Grant(name, frozenset(granted), frozenset(withheld))
+    return Grant(name, frozenset(granted), frozenset(withheld), frozenset(turned_off))

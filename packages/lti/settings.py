@@ -14,3 +14,7 @@ class Settings(BaseModel):
         description="without an exercise page of its learner open (the page tells the dashboard while it is open)")
     learner_robot_fps: float = Field(8, ge=1, le=30, title="Camera frames per second of a practice robot")
     learner_robot_start_s: float = Field(30, ge=2, le=120, title="A practice robot must answer within (s)")
+    learner_desktop: bool = Field(
+        False, title="Course learners may use an exercise's desktop",
+        description="the exercise desktop runs on this machine as the dashboard's own user, not isolated per "
+                    "learner (its terminal reaches the dashboard's files): only for learners you trust with it")

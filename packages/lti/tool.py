@@ -125,12 +125,13 @@ class Tool:
         claims = launch.validate(id_token, platform, login["nonce"], self.jwks)
         return platform, claims, login
 
-    def learner(self, platform: dict, claims: dict, exercise: exercises.Exercise) -> tuple[dict, grants.Grant]:
+    def learner(self, platform: dict, claims: dict, exercise: exercises.Exercise,
+                learner_desktop: bool = False) -> tuple[dict, grants.Grant]:
         """The learner's account for this exercise (one per platform, user and exercise:
         ``lti-<person>-<exercise>``) with the exercise's role (grants.py), and that grant."""
         person = hashlib.sha256(f"{platform['issuer']}\n{platform['client_id']}\n{claims['sub']}".encode()).hexdigest()
         name = f"lti-{person[:16]}-{hashlib.sha256(exercise.id.encode()).hexdigest()[:8]}"
-        grant = grants.ensure(platform, exercise)
+        grant = grants.ensure(platform, exercise, learner_desktop)
         display = str(claims.get("name") or claims.get("given_name") or claims.get("email") or "")[:128]
         return external_account(name, grant.role, display or f"course learner {person[:6]}"), grant
 

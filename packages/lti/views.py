@@ -118,14 +118,15 @@ def _exercise_page(tool: Tool, package, learners: LearnerRobots, launch_id: str,
                    frame_origins: list[str], window: bool):
     found = tool.store.launch(launch_id)
     exercise = tool.exercise(found["exercise"])
-    grant = grants.ensure(tool.platform(found["platform_id"]), exercise)  # the account's role, up to date
+    grant = grants.ensure(tool.platform(found["platform_id"]), exercise,  # the account's role, up to date
+                          package.settings.learner_desktop)
     drive_box = _drive_box(package, learners, exercise, grant, user)  # the account's robot scope first
     credential = external_credential(user, CREDENTIAL_TTL_S, f"lti {exercise.id}")
     window_code = None if window else tool.store.new_code("window", {"launch": launch_id}, WINDOW_CODE_TTL_S)
     allow_framing_from(frame_origins)
     return render_template(
         "lti/exercise.html", package=package, page=None, grant=credential, exercise=exercise, launch=found,
-        allowed=sorted(grant.permissions), withheld=sorted(grant.withheld), ide_boxes=_ide_boxes(exercise, grant),
+        allowed=sorted(grant.permissions), withheld=sorted(grant.withheld), desktop_off=bool(grant.turned_off), ide_boxes=_ide_boxes(exercise, grant),
         drive_box=drive_box,
         alive_url=(url_for("lti.page_open", launch_id=launch_id)  # a practice robot is kept while the page is open
                    if drive_box and drive_box["robot"] and not drive_box["shared"] else None),
@@ -221,7 +222,7 @@ def create_mount(tool: Tool, package, learners: LearnerRobots) -> Blueprint:
                                    code=code, pick_url=url_for("lti_mount.deep_link_pick"))
         if exercise_id not in tool.exercises()[0]:
             return refused(f"the course links to exercise {exercise_id!r}, which this dashboard does not have", 404)
-        learner, _grant = tool.learner(platform, claims, tool.exercise(exercise_id))
+        learner, _grant = tool.learner(platform, claims, tool.exercise(exercise_id), package.settings.learner_desktop)
         tool.prepare_folder(learner["name"], tool.exercise(exercise_id))
         launch_id = tool.store.add_launch(platform["id"], learner["name"], str(claims["sub"]), exercise_id,
                                           claims.get(AGS_CLAIM) or {})

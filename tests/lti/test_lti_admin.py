@@ -183,3 +183,26 @@ def test_an_exercise_grant_is_what_it_declares_within_the_learner_role_and_stays
         driving = ensure({**platform, "learner_role": "viewer"}, Exercise(id="drive", title="D", pages=["drive"]))
         assert driving.permissions == {"camera.view", "teleop.view", "lti.learn"}
         assert driving.withheld == {"teleop.drive"}
+
+
+def test_the_exercise_desktop_is_granted_only_when_the_dashboard_allows_learners_the_host_desktop(lti_app):
+    """The exercise desktop runs as the dashboard's own user (not isolated per learner): a
+    desktop exercise's grant has no ide.desktop unless the package's learner_desktop setting is on,
+    so the learner's credential cannot start it either."""
+    from dashboard.api import external_account, external_credential
+    from lti.exercises import Exercise
+    from lti.grants import ensure
+
+    app, _ = lti_app
+    with app.app_context():
+        platform = {"id": 8, "issuer": "https://lms.example.org", "learner_role": "developer"}
+        exercise = Exercise(id="desk", title="Desk", pages=["desktop"])
+        grant = ensure(platform, exercise)
+        assert "ide.desktop" not in grant.permissions and grant.turned_off == {"ide.desktop"}
+        external_account("lti-desk", grant.role)
+        secret = external_credential("lti-desk", 60)
+    started = app.test_client().post("/api/ide/services/exercise-desktop/start", headers=_bearer(secret))
+    assert started.status_code == 403, started.get_json()
+    with app.app_context():
+        allowed = ensure(platform, exercise, learner_desktop=True)
+    assert "ide.desktop" in allowed.permissions and allowed.turned_off == frozenset()

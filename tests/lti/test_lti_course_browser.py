@@ -39,7 +39,7 @@ def course(tmp_path_factory):
                             learner_permissions=LEARNER_PERMISSIONS,
                             server_args=("--robot", agent.address, "--robot-token-file", str(agent.token_file)),
                             settings=f'[packages.ide]\nrunner = "local"\nprograms = {{ code-server = "{CODE_SERVER}" }}\n'
-                                     '[packages.lti]\nlearner_robot_fps = 4\n')
+                                     '[packages.lti]\nlearner_robot_fps = 4\nlearner_desktop = true\n')
     except BaseException:
         agent.stop()
         raise
