@@ -50,8 +50,8 @@ def server_health() -> dict:
 
 
 def support_snapshot() -> dict:
-    """For support bundles: this installation's configuration and settings file and its
-    packages, and ``redact(text)``, which hides the installation's secret values (its secret
+    """For support bundles: this installation's configuration, settings file, the package
+    settings and switches an admin saved (in the database), its packages, and ``redact(text)``, which hides the installation's secret values (its secret
     key, the robot link token) in text: the values themselves are not handed out."""
     from .config import read_settings_file
     from .state import state
@@ -73,8 +73,13 @@ def support_snapshot() -> dict:
     def hidden(value):  # the snapshot itself carries no secret value either
         return json.loads(redact(json.dumps(value, default=str)))
 
+    from .storage.package_settings import PackageSettings
+
+    saved = {pkg: {"settings": choice.settings, "disabled": choice.disabled}
+             for pkg, choice in PackageSettings(st.db).choices()[1].items()}
     return {"config": hidden(config.model_dump(mode="json")),
             "settings_file": hidden(read_settings_file(config.settings_file)),
+            "saved_settings": hidden(saved),
             "packages": st.registry.all_described(), "redact": redact}
 
 

@@ -174,7 +174,8 @@ def create_api(package, monitor: Monitor) -> ApiBlueprint:
     def support_bundle():
         snap = support_snapshot()
         data = bundle.build(
-            settings={"config": snap["config"], "settings_file": snap["settings_file"]},
+            settings={"config": snap["config"], "settings_file": snap["settings_file"],
+                      "saved_settings": snap["saved_settings"]},
             packages=snap["packages"], logs=list(_logs.lines), checks=monitor.evaluate(),
             health={"dashboard": server_health(),
                     "robots": robot_health(package.robots)},

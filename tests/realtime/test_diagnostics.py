@@ -107,7 +107,12 @@ def test_support_bundle_holds_no_secret(robot_app, tmp_path):
     st = robot_app.extensions[EXTENSION]
     planted = {"secret key": st.secret_key, "robot token": st.config.robot_token_file.read_text().strip(),
                "settings password": "PLANTED-pass-6a1f93", "settings token": "PLANTED-tok-77c2e0",
-               "api token in a log": "rdt_PLANTEDlogtoken0123456789"}
+               "api token in a log": "rdt_PLANTEDlogtoken0123456789", "saved password": "PLANTED-saved-90b1"}
+    from dashboard.storage.package_settings import PackageSettings
+
+    # what an admin saved is in the database, not the file (a package that is not installed here)
+    PackageSettings(st.db).save_settings("bundle-probe", {"relay": {"url": "https://relay.example.org",
+                                                                     "password": planted["saved password"]}}, "test")
     settings_file = st.config.settings_file
     settings_file.write_text(settings_file.read_text() if settings_file.exists() else "")
     with settings_file.open("a") as f:
@@ -130,6 +135,8 @@ def test_support_bundle_holds_no_secret(robot_app, tmp_path):
     settings = json.loads(archive.read("settings.json"))
     assert settings["settings_file"]["webhook"] == {"url": "https://example.org/hook", "password": "<redacted>",
                                                      "api_token": "<redacted>"}
+    assert settings["saved_settings"]["bundle-probe"] == {
+        "settings": {"relay": {"url": "https://relay.example.org", "password": "<redacted>"}}, "disabled": False}
     versions = json.loads(archive.read("versions.json"))
     assert {p["id"]: p["state"] for p in versions["packages"]}["diagnostics"] == "active"
     checks = json.loads(archive.read("checks.json"))
