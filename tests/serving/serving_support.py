@@ -76,19 +76,19 @@ class Watcher:
         while True:
             try:
                 msg = self.ws.recv()
-            except Exception:
+                if msg == "2":
+                    self.ws.send("3")
+                elif isinstance(msg, str) and msg.startswith(self.HEAD):
+                    body = msg[len(self.HEAD):]
+                    ack_id, meta = int(body[:body.index("[")]), json.loads(body[body.index("["):])[1]
+                elif isinstance(msg, str):
+                    self.replies.append(msg)
+                elif meta is not None:
+                    self.frames.append({**meta, "data": bytes(msg)})
+                    self.ws.send(f"43/camera,{ack_id}[true]")
+                    ack_id, meta = None, None
+            except (OSError, websocket.WebSocketException):  # closed by the test (close()) or the server
                 return
-            if msg == "2":
-                self.ws.send("3")
-            elif isinstance(msg, str) and msg.startswith(self.HEAD):
-                body = msg[len(self.HEAD):]
-                ack_id, meta = int(body[:body.index("[")]), json.loads(body[body.index("["):])[1]
-            elif isinstance(msg, str):
-                self.replies.append(msg)
-            elif meta is not None:
-                self.frames.append({**meta, "data": bytes(msg)})
-                self.ws.send(f"43/camera,{ack_id}[true]")
-                ack_id, meta = None, None
 
     def close(self):
         self.ws.close()
