@@ -273,6 +273,7 @@ def test_a_desktop_exercise_opens_a_desktop_with_its_tools(course, chromium):
 
     import psutil
     from helpers import wait_for
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
     from playwright.sync_api import expect
 
     context = chromium.new_context()
@@ -286,7 +287,12 @@ def test_a_desktop_exercise_opens_a_desktop_with_its_tools(course, chromium):
         with context.expect_page() as desktop_info:
             tool.get_by_role("link", name="Open the desktop").click()
         desktop = desktop_info.value
-        desktop.wait_for_function("document.documentElement.classList.contains('noVNC_connected')", timeout=30000)
+        connected = "document.documentElement.classList.contains('noVNC_connected')"
+        try:
+            desktop.wait_for_function(connected, timeout=30000)
+        except PlaywrightTimeout:  # once in a clean-clone run (see tests/ide/test_desktop_browser.py): once more
+            desktop.reload()
+            desktop.wait_for_function(connected, timeout=30000)
         # on the learner's display: a window manager, the terminal and the file manager the exercise names
         def descendants() -> dict[str, list[str]]:  # name -> command line, of the dashboard's processes
             found = {}
