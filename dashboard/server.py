@@ -297,6 +297,8 @@ def _serve_dev(config: Config) -> None:
     logging.getLogger("werkzeug").addFilter(AccessLogFilter())  # no colour codes, polls once a minute
     _start_robots(st)
     try:
+        # --dev only (issue 18 keeps it for development and the benches' side-by-side runs);
+        # serve() without --dev, make run and the Docker image run gunicorn
         st.socketio.run(app, host=config.host, port=config.port, allow_unsafe_werkzeug=True,
                         log_output=config.log_level == "debug", use_reloader=False,
                         request_handler=NoDelayHandler)
