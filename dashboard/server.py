@@ -7,10 +7,12 @@ threads, because every WebSocket, MJPEG viewer and long-poll holds one for as lo
 The app is built in the worker (nothing of it runs in the small master process, which only
 restarts the worker if it dies). ``--dev`` serves on Werkzeug's development server instead.
 
-The worker uses at most two glibc malloc arenas (``limit_malloc_arenas``): with one arena per
-thread, as glibc gives by default (up to 8 per core), memory freed by one request thread serves
-only the threads of its arena, and a worker whose threads come and go kept growing (bench/soak.py,
-bench/RESULTS.md "Soak").
+The worker tunes glibc's malloc as it starts (``tune_malloc``), because with glibc's defaults
+a worker serving camera frames kept growing (bench/soak.py, bench/RESULTS.md "Soak"): at most
+two arenas (with one arena per thread, up to 8 per core, memory freed by one request thread
+serves only the threads of its arena), and a fixed mmap threshold of 32 KiB (a camera frame
+then gets its own mapping, given back when freed, instead of leaving holes in the heap that
+the next, slightly larger frame does not fit).
 
 Stopping (SIGTERM, or Ctrl-C): the robots are stopped before anything else, in the worker's
 signal handler itself; then gunicorn stops accepting, the Socket.IO clients are disconnected
@@ -54,7 +56,15 @@ class ServerSettings:
 
 DISCONNECT_WAIT_S = 2.0  # at SIGTERM, for engine.io to close every client before the packages stop
 MALLOC_ARENAS = 2  # glibc malloc arenas of the worker: the main one and one for all threads
-M_ARENA_MAX = -8  # mallopt's parameter number, from glibc's <malloc.h>
+MMAP_THRESHOLD = 32 << 10  # bytes: a block this large or larger is mapped on its own
+# mallopt's parameter numbers, from glibc's <malloc.h>
+M_MMAP_THRESHOLD = -3
+M_ARENA_MAX = -8
+
+
+def tune_malloc() -> dict[str, bool]:
+    """The worker's malloc settings, set as it starts, before its threads: which were set here."""
+    return {"arenas": limit_malloc_arenas(), "mmap_threshold": fix_mmap_threshold()}
 
 
 def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
@@ -65,6 +75,18 @@ def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
     if "MALLOC_ARENA_MAX" in os.environ or not _is_glibc():
         return False
     return ctypes.CDLL(None).mallopt(M_ARENA_MAX, arenas) == 1
+
+
+def fix_mmap_threshold(threshold: int = MMAP_THRESHOLD) -> bool:
+    """Blocks of ``threshold`` bytes or more get their own mapping, unmapped when freed (mallopt
+    M_MMAP_THRESHOLD). glibc's threshold is dynamic by default: it rises to the size of the
+    largest mapped block freed, so camera frames (tens of KiB) soon come from the heap, whose
+    holes the next frames do not fill. Nothing if the operator chose one (MALLOC_MMAP_THRESHOLD_,
+    or GLIBC_TUNABLES) or the C library is not glibc. True if it was set here."""
+    chosen = "MALLOC_MMAP_THRESHOLD_" in os.environ or "mmap_threshold" in os.environ.get("GLIBC_TUNABLES", "")
+    if chosen or not _is_glibc():
+        return False
+    return ctypes.CDLL(None).mallopt(M_MMAP_THRESHOLD, threshold) == 1
 
 
 def _is_glibc() -> bool:
@@ -219,7 +241,7 @@ def _gunicorn_app(config: Config, settings: ServerSettings):
             return app
 
         def _worker_started(self, arbiter, worker):  # in the worker, before the app and its threads
-            limit_malloc_arenas()
+            tune_malloc()
 
         def _worker_ready(self, worker):
             shutdown = self.shutdown
