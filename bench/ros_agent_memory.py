@@ -10,7 +10,7 @@ libraries by package, the malloc heap, Python's object arenas, thread stacks (fo
 thread's stack pointer in /proc/PID/task/TID/syscall) and other anonymous memory.
 
     .venv/bin/python bench/ros_agent_memory.py [--settle 10] [--samples 5] [--profile duckietown]
-        [--variant LABEL:K=V,K=V ...] [--before DIR] [--code DIR]
+        [--variant LABEL:K=V,K=V ...] [--before DIR] [--code DIR] [--camera-hz 30]
 
 DIR holds another checkout's robot_agent and robot_link (`git archive COMMIT robot_agent
 robot_link | tar -x -C DIR`): --before measures it first, --code instead of this one.
@@ -85,8 +85,37 @@ def child(args) -> int:
         Path(args.steps + ".modules").write_text(json.dumps(tops))
 
     threading.Thread(target=modules_later, daemon=True).start()
+    if args.camera_hz:  # in this network namespace; ends with this process group
+        import subprocess
+
+        subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--camera-publisher",
+                          "--camera-hz", str(args.camera_hz)])
     del backend  # cli.main builds its own, as the real agent does (the classes stay imported)
     return cli.main(argv)
+
+
+def camera_publisher(hz: float) -> int:
+    """A robot's camera: 40 KB CompressedImage frames at ``hz`` on the duckietown profile's topic."""
+    import itertools
+
+    import rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import CompressedImage
+
+    rclpy.init()
+    node = rclpy.create_node("camera_node", namespace="duck")
+    pub = node.create_publisher(CompressedImage, "/duck/camera_node/image/compressed",
+                                QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                                           reliability=ReliabilityPolicy.BEST_EFFORT))
+    frames = [bytes([k]) * 40_000 for k in range(2)]
+    next_at = time.monotonic()
+    for k in itertools.count():
+        msg = CompressedImage(format="jpeg", data=frames[k % 2])
+        msg.header.stamp = node.get_clock().now().to_msg()
+        pub.publish(msg)
+        next_at += 1 / hz
+        time.sleep(max(0.0, next_at - time.monotonic()))
+    return 0
 
 
 # -- this process: start, link, sample, split ---------------------------------------------------------
@@ -189,7 +218,7 @@ def run_variant(label: str, env: dict, args, folder: Path, code: str) -> dict:
     sock, token, steps = folder / f"{label}.sock", folder / f"{label}.token", folder / f"{label}.steps"
     argv = [str(ROOT / "scripts" / "netns-run"), sys.executable, str(Path(__file__).resolve()), "--child",
             "--code", code, "--profile", args.profile, "--socket", str(sock), "--token-file", str(token),
-            "--steps", str(steps), "--settle", str(args.settle)]
+            "--steps", str(steps), "--settle", str(args.settle), "--camera-hz", str(args.camera_hz)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True, env={**os.environ, **ROS_ENV, **env})
     lines: list[str] = []
@@ -202,10 +231,14 @@ def run_variant(label: str, env: dict, args, folder: Path, code: str) -> dict:
             time.sleep(0.05)
         link = RobotLink(f"unix:{sock}", token.read_text().strip(), "ros-agent-memory")
         link.subscribe("telemetry")
+        frames = []
+        if args.camera_hz:
+            link.subscribe("camera/front", lambda data: frames.append(len(data.payload)))
         link.start()
         try:
             if not link.wait_online(15):
                 raise RuntimeError(f"{label}: the agent did not answer: {link.last_error}")
+            at_start = memory(proc.pid)[0]
             time.sleep(args.settle)
             rss, pss = [], []
             for _ in range(args.samples):
@@ -220,6 +253,7 @@ def run_variant(label: str, env: dict, args, folder: Path, code: str) -> dict:
         modules_file = Path(str(steps) + ".modules")
         modules = json.loads(modules_file.read_text()) if modules_file.exists() else []
         return {"label": label, "code": code, "env": env, "steps": json.loads(steps.read_text()),
+                "rss_when_linked_mib": round(at_start, 1), "camera_frames_received": len(frames),
                 "rss_mib": round(statistics.median(rss), 1), "rss_max_mib": round(max(rss), 1),
                 "pss_mib": round(statistics.median(pss), 1), "threads": threads, "split": kinds,
                 "heavy_modules": [m for m in modules if m in ("numpy", "lark", "em", "pydantic", "cbor2", "psutil",
@@ -241,10 +275,11 @@ def parse_variant(text: str) -> tuple[str, dict]:
 
 
 def report(results: list[dict]) -> None:
-    print("\n| variant | RSS median (MiB) | max | PSS | threads | heavy modules loaded |\n|---|---|---|---|---|---|")
+    print("\n| variant | RSS when linked (MiB) | RSS median after settling | max | PSS | threads | camera frames "
+          "received | heavy modules loaded |\n|---|---|---|---|---|---|---|---|")
     for r in results:
-        print(f"| {r['label']} | {r['rss_mib']} | {r['rss_max_mib']} | {r['pss_mib']} | {r['threads']} | "
-              f"{', '.join(r['heavy_modules']) or '-'} |")
+        print(f"| {r['label']} | {r['rss_when_linked_mib']} | {r['rss_mib']} | {r['rss_max_mib']} | {r['pss_mib']} | "
+              f"{r['threads']} | {r['camera_frames_received']} | {', '.join(r['heavy_modules']) or '-'} |")
     for r in results:
         print(f"\n{r['label']}: start-up steps (RSS MiB, +added)\n\n| step | RSS | + | PSS |\n|---|---|---|---|")
         last = 0.0
@@ -268,11 +303,17 @@ def main() -> int:
     parser.add_argument("--code", default=str(ROOT), help="the checkout whose robot_agent to run")
     parser.add_argument("--before", metavar="DIR", help="first measure the robot_agent of this checkout (e.g. an "
                         "earlier commit's robot_agent and robot_link, from git archive)")
+    parser.add_argument("--camera-hz", type=float, default=0,
+                        help="also publish 40 KB camera frames at this rate, forwarded to the link client "
+                             "(memory under load; --settle is then the load's duration)")
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--camera-publisher", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--socket", help=argparse.SUPPRESS)
     parser.add_argument("--token-file", help=argparse.SUPPRESS)
     parser.add_argument("--steps", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.camera_publisher:
+        return camera_publisher(args.camera_hz)
     if args.child:
         return child(args)
     if os.geteuid() != 0:
@@ -287,7 +328,8 @@ def main() -> int:
         for label, env, code in runs:
             results.append(run_variant(label.replace(" ", "_"), env, args, Path(tmp), code))
     print(json.dumps({"at": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()), "load": os.getloadavg(),
-                      "code": args.code, "profile": args.profile, "results": results}, indent=2))
+                      "code": args.code, "profile": args.profile, "camera_hz": args.camera_hz, "results": results},
+                     indent=2))
     report(results)
     return 0
 
