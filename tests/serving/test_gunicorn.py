@@ -18,7 +18,7 @@ DEV_WARNINGS = ("Werkzeug appears to be used in a production deployment", "This 
 def test_a_normal_start_is_gunicorn_with_one_worker_and_no_development_server(live_server):
     server = live_server()
     log = "\n".join(server.lines)
-    assert "Using worker: gthread" in log and "Listening at: http://127.0.0.1:" in log, log
+    assert "Using worker: dashboard.gunicorn_worker.HeadFirstThreadWorker" in log and "Listening at: http://127.0.0.1:" in log, log
     assert not any(w in log for w in DEV_WARNINGS), log
     assert len(psutil.Process(server.proc.pid).children()) == 1  # one worker: the sessions live in it
     assert requests.get(server.url + "/login", timeout=5).status_code == 200

@@ -175,3 +175,76 @@ def test_werkzeug_closes_quietly_when_the_app_raises_connection_error():
     finally:
         server.shutdown()
         thread.join(5)
+
+
+ECHO_APP = '''
+def app(environ, start_response):
+    body = environ["wsgi.input"].read()
+    out = (environ["PATH_INFO"] + " " + str(len(body))).encode()
+    start_response("200 OK", [("Content-Length", str(len(out)))])
+    return [out]
+'''
+
+
+def _read_responses(c: socket.socket, count: int) -> list[bytes]:
+    """``count`` responses of ECHO_APP's form, as they come (their bodies only)."""
+    got, bodies = b"", []
+    while len(bodies) < count:
+        chunk = c.recv(65536)
+        if not chunk:
+            break
+        got += chunk
+        while b"\r\n\r\n" in got:
+            head, rest = got.split(b"\r\n\r\n", 1)
+            length = int(head.lower().split(b"content-length: ")[1].split(b"\r\n")[0])
+            if len(rest) < length:
+                break
+            bodies.append(rest[:length])
+            got = rest[length:]
+    return bodies
+
+
+def test_gunicorn_gthread_internals_the_head_first_worker_relies_on(tmp_path):
+    """dashboard/gunicorn_worker.py: a connection whose handle() returned true waits in the poller
+    and comes back with its next bytes; bytes given back to the parser's unreader are parsed
+    first, and read-ahead is taken back with take_buffered. Through the worker: a head sent in
+    pieces with pauses, two pipelined requests with bodies on one kept-alive connection, and a
+    head that never ends, answered 408."""
+    from dashboard.gunicorn_worker import HEAD_TIMEOUT_S
+
+    (tmp_path / "echo_app.py").write_text(ECHO_APP)
+    port = free_port()
+    proc = subprocess.Popen([str(BIN / "gunicorn"), "--worker-class", "dashboard.gunicorn_worker.HeadFirstThreadWorker",
+                             "--threads", "2", "--workers", "1", "--keep-alive", "5",
+                             "--bind", f"127.0.0.1:{port}", "--chdir", str(tmp_path), "--no-control-socket",
+                             "--log-level", "debug", "echo_app:app"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    lines: list[str] = []
+    threading.Thread(target=lambda: [lines.append(line) for line in proc.stdout], daemon=True).start()
+    try:
+        assert wait_for(lambda: any("Booting worker" in line for line in lines), 20), lines
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as c:
+            for piece in (b"GET /pie", b"ces HTTP/1.1\r\nHost: x\r\n", b"X-A: 1\r\n", b"\r\n"):
+                c.sendall(piece)
+                time.sleep(0.6)
+            assert _read_responses(c, 1) == [b"/pieces 0"]
+            c.sendall(b"POST /one HTTP/1.1\r\nHost: x\r\nContent-Length: 3\r\n\r\nabc"
+                      b"POST /two HTTP/1.1\r\nHost: x\r\nContent-Length: 5\r\n\r\nabcde")
+            assert _read_responses(c, 2) == [b"/one 3", b"/two 5"]
+        with socket.create_connection(("127.0.0.1", port), timeout=HEAD_TIMEOUT_S + 10) as c:
+            started = time.monotonic()
+            answer = b""
+            while not answer and time.monotonic() - started < HEAD_TIMEOUT_S + 5:
+                c.sendall(b"a")  # a head that never ends, a byte a second
+                c.settimeout(1.0)
+                try:
+                    answer = c.recv(200)
+                except socket.timeout:
+                    pass
+            assert answer.startswith(b"HTTP/1.1 408 "), answer
+            assert time.monotonic() - started >= HEAD_TIMEOUT_S - 1
+        log = "".join(lines)
+        assert "Traceback" not in log and "Error handling request" not in log, log
+    finally:
+        stop_group(proc)

@@ -1,9 +1,9 @@
 """A slow-loris style client (many connections, each sending its request head one byte a
-second) against the production server's default settings: meanwhile a normal client still
-gets the login page and a camera frame. gthread gives each such connection a thread while it
-sends its head (it has no header timeout), so what protects the others is the thread limit
-(``--threads``, 512 by default) staying above the slow connections; beyond, a reverse proxy
-in front (docs/deploy.md)."""
+second) against the production server: meanwhile a normal client still gets the login page and
+a camera frame, even with more slow connections than the server has threads, because a
+connection gets a thread only once its head has arrived whole (dashboard/gunicorn_worker.py;
+plain gthread holds a thread per slow head, and with as many of them as threads nobody else is
+served); a head still incomplete after HEAD_TIMEOUT_S is answered 408 and closed."""
 
 from __future__ import annotations
 
@@ -12,10 +12,14 @@ import threading
 import time
 
 import requests
+from helpers import wait_for
 from serving_support import first_mjpeg_part, viewer_token
 
-SLOW_CONNECTIONS = 200
-ATTACK_S = 10.0
+from dashboard.gunicorn_worker import HEAD_TIMEOUT_S
+
+THREADS = 48  # the server's request threads, well below the slow connections (it keeps 2x as many connections)
+SLOW_CONNECTIONS = 80
+ATTACK_S = HEAD_TIMEOUT_S - 3.0  # within the head timeout: the slow connections stay open meanwhile
 
 
 class SlowLoris:
@@ -31,7 +35,8 @@ class SlowLoris:
             s.setblocking(False)
             self.socks.append(s)
         self.sent = 0  # bytes per connection so far
-        self.refused = 0  # connections the server closed
+        self.answers = [b""] * n  # what the server sent on each
+        self.refused = 0  # sends that failed: the server closed the connection
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
@@ -54,14 +59,25 @@ class SlowLoris:
             s.close()
 
 
+    def timed_out(self) -> int:
+        """How many connections the server has answered with 408 so far."""
+        for i, s in enumerate(self.socks):
+            try:
+                self.answers[i] += s.recv(200)
+            except OSError:  # nothing yet (or reset: then no 408 comes)
+                pass
+        return sum(a.startswith(b"HTTP/1.1 408 ") for a in self.answers)
+
+
 def test_a_slow_loris_does_not_stop_others_being_served(live_server, agent):
-    server = live_server("--robot", agent.address, "--robot-token-file", str(agent.token_file))
+    server = live_server("--robot", agent.address, "--robot-token-file", str(agent.token_file),
+                         "--threads", str(THREADS))
     token = viewer_token(server)
     first_mjpeg_part(server, token, timeout=15)  # the camera is up before the attack
     loris = SlowLoris(server.url, SLOW_CONNECTIONS)
     served, started = [], time.monotonic()
     try:
-        time.sleep(2.0)  # every slow connection has sent its first bytes: each holds a thread
+        time.sleep(2.0)  # every slow connection has sent its first bytes (with plain gthread: each holds a thread)
         while time.monotonic() - started < ATTACK_S:
             t0 = time.monotonic()
             page = requests.get(server.url + "/login", timeout=10)
@@ -75,7 +91,10 @@ def test_a_slow_loris_does_not_stop_others_being_served(live_server, agent):
             time.sleep(0.5)
         # the attack went on the whole time (a byte a second; on a loaded machine its own pace
         # slips: 7 of 10 in one clean-clone run)
-        assert loris.sent >= 5 and loris.refused == 0
+        assert loris.sent >= 4 and loris.refused == 0
+        # past the head timeout every slow connection is answered 408 and closed
+        assert wait_for(lambda: loris.timed_out() == SLOW_CONNECTIONS, timeout=HEAD_TIMEOUT_S + 15), \
+            f"{loris.timed_out()} of {SLOW_CONNECTIONS} answered 408"
     finally:
         loris.close()
     print(f"{SLOW_CONNECTIONS} slow connections: login page / camera frame in "
