@@ -200,7 +200,7 @@ def gunicorn_options(config: Config, settings: ServerSettings) -> dict:
     return {
         "bind": [_host_port(config)],
         "workers": 1,  # Socket.IO sessions and robot links live in one process (scale-out: docs/deploy.md)
-        "worker_class": "gthread",
+        "worker_class": "dashboard.gunicorn_worker.HeadFirstThreadWorker",  # gthread, heads read first
         "threads": settings.threads,
         "worker_connections": settings.worker_connections,
         "timeout": settings.timeout,
