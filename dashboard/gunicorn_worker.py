@@ -75,6 +75,9 @@ class HeadFirstThreadWorker(ThreadWorker):
             self._forget(conn)
             log.debug("closing %s: its request head took longer than %s s", conn.client, HEAD_TIMEOUT_S)
             _send_quietly(conn.sock, TIMED_OUT)
+            # closed here, in this thread: gthread's own close of a connection it ends waits up to
+            # 2 s, on its main loop, for the client to close first, and a slow client does not
+            _close_now(conn.sock)
             return False
         return True  # into the poller until more bytes arrive, holding no thread
 
@@ -105,3 +108,11 @@ def _send_quietly(sock: socket.socket, data: bytes) -> None:
         sock.send(data, socket.MSG_DONTWAIT)
     except OSError:
         pass
+
+
+def _close_now(sock: socket.socket) -> None:
+    try:
+        sock.shutdown(socket.SHUT_RDWR)
+    except OSError:
+        pass
+    sock.close()

@@ -95,6 +95,10 @@ def test_a_slow_loris_does_not_stop_others_being_served(live_server, agent):
         # past the head timeout every slow connection is answered 408 and closed
         assert wait_for(lambda: loris.timed_out() == SLOW_CONNECTIONS, timeout=HEAD_TIMEOUT_S + 15), \
             f"{loris.timed_out()} of {SLOW_CONNECTIONS} answered 408"
+        # and their closing does not hold up the others (gthread's own close lingers up to 2 s each)
+        t0 = time.monotonic()
+        assert requests.get(server.url + "/login", timeout=10).status_code == 200
+        assert time.monotonic() - t0 < 3.0
     finally:
         loris.close()
     print(f"{SLOW_CONNECTIONS} slow connections: login page / camera frame in "
