@@ -20,13 +20,15 @@ import importlib
 import logging
 import math
 import os
-import statistics
+import subprocess
+import sys
 import threading
 import time
 from typing import Any
 
 from ..streams import StreamHub
 from . import leds as led_rules
+from . import ros_memory
 from .base import CAMERA_STREAM, TELEMETRY_STREAM, Backend, sensor_status
 from .ros_drive import DriveGate, fill
 from .ros_messages import message_class, stamp_seconds, to_map
@@ -49,6 +51,8 @@ class RosBackend(Backend):
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         if os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST":
             os.environ.setdefault("ROS_STATIC_PEERS", "127.0.0.1")  # works without multicast on lo
+        ros_memory.skip_code_generator()  # before anything imports rosidl_generator_py
+        ros_memory.use_fastdds_profile()  # before rclpy.init reads the environment
         import rclpy  # noqa: F401  (fail early, with a clear message from the CLI)
 
         self.profile = profile or DUCKIETOWN
@@ -417,6 +421,8 @@ class RosBackend(Backend):
             await asyncio.sleep(seconds)
         finally:
             self.node.destroy_subscription(sub)
+        import statistics  # here: only ros.echo needs it (and its fractions)
+
         from rclpy.serialization import deserialize_message
 
         rate = (len(stamps) - 1) / (stamps[-1] - stamps[0]) if len(stamps) > 1 else 0.0
@@ -451,11 +457,18 @@ def _hint(role: str, reason: str) -> str:
 
 def _ensure_duckietown_types() -> None:
     """duckietown_msgs has no wheel: its typesupport is built from the definitions in
-    robot_agent/ros_types (make install-test and the Docker image do it ahead of time)."""
+    robot_agent/ros_types (make install-test and the Docker image do it ahead of time). A build
+    runs as a subprocess: the agent's own process does without the code generators."""
     from ..ros_types import build
 
     try:
-        build.ensure_built(log=log.warning)
+        if not all(build.is_current(package, build.RosInstall.find()) for package in build.PACKAGES):
+            log.warning("duckietown_msgs: building its typesupport (once; takes a minute)")
+            done = subprocess.run([sys.executable, "-m", "robot_agent.ros_types.build"], capture_output=True,
+                                  text=True)
+            if done.returncode != 0:
+                raise build.BuildError((done.stderr or done.stdout).strip()[-500:])
+            log.warning("%s", done.stdout.strip().splitlines()[-1] if done.stdout.strip() else "built")
         importlib.invalidate_caches()
         importlib.import_module("duckietown_msgs.msg")
     except (build.BuildError, OSError, ImportError) as exc:
