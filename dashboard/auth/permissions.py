@@ -1,7 +1,8 @@
 """The one permission check, for page views, REST routes and Socket.IO events alike.
 
-Every view must say what it needs: ``@require("pkg.verb")`` or ``@public``. A route that says
-nothing is refused (default deny, see ``enforce_declared``) and fails the permission-matrix test.
+Every view must say what it needs: ``@require("pkg.verb")``, ``@signed_in`` (any logged-in
+account, whatever its role) or ``@public``. A route that says nothing is refused (default deny,
+see ``enforce_declared``) and fails the permission-matrix test.
 """
 
 from __future__ import annotations
@@ -73,25 +74,52 @@ def socket_error(exc: AccessDenied) -> dict:
     return {"ok": False, "error": {"code": exc.code, "message": exc.message, "status": exc.status}}
 
 
+def guarded(fn: Callable, checker: Callable) -> Callable:
+    """``fn`` behind ``checker(principal)``: the Socket.IO event's principal (a refusal is the
+    event's reply), or None for the request's own (a refusal is the error response)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        if in_socketio_event():
+            from ..web.realtime import socket_principal
+
+            try:
+                checker(socket_principal())
+            except AccessDenied as exc:
+                return socket_error(exc)
+            return fn(*args, **kwargs)
+        checker(None)
+        return fn(*args, **kwargs)
+
+    return wrapper
+
+
 def require(permission: str) -> Callable:
     def decorate(fn):
-        @functools.wraps(fn)
-        def wrapper(*args, **kwargs):
-            if in_socketio_event():
-                from ..web.realtime import socket_principal
-
-                try:
-                    check(permission, socket_principal())
-                except AccessDenied as exc:
-                    return socket_error(exc)
-                return fn(*args, **kwargs)
-            check(permission)
-            return fn(*args, **kwargs)
-
+        wrapper = guarded(fn, lambda principal: check(permission, principal))
         wrapper._permission = permission
         return wrapper
 
     return decorate
+
+
+def check_signed_in(principal=None) -> None:
+    """Raise unless ``principal`` (default: the current one) is a logged-in account, a browser
+    session or an API token, whatever its role holds. An embed grant is for its one page only."""
+    principal = principal if principal is not None else current_user
+    if not getattr(principal, "is_authenticated", False):
+        raise Unauthenticated("log in or send an API token")
+    if principal.kind == "embed":
+        raise AccessDenied("an embed link opens its own page only")
+
+
+def signed_in(fn):
+    """Mark a view as open to any logged-in account: the shell's home page (which lists only the
+    pages the account may open), logging out, re-authenticating. Nothing that shows data: a role
+    holding only a package's permissions still needs its own to see anything."""
+    wrapper = guarded(fn, check_signed_in)
+    wrapper._signed_in = True
+    return wrapper
 
 
 def public(fn):
@@ -126,7 +154,7 @@ PUBLIC_ENDPOINTS = {"static"}
 
 
 def declared(view) -> bool:
-    return any(hasattr(view, a) for a in ("_permission", "_public", "_permission_resolver"))
+    return any(hasattr(view, a) for a in ("_permission", "_public", "_signed_in", "_permission_resolver"))
 
 
 def enforce_declared(app) -> None:

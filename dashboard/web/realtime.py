@@ -11,7 +11,7 @@ from flask_login import current_user
 from flask_socketio import Namespace, SocketIO
 
 from ..auth.identity import principal_for_credential
-from ..auth.permissions import AccessDenied, declared, require
+from ..auth.permissions import AccessDenied, declared, require, signed_in
 from ..errors import DomainError, NotFound, socket_error
 
 log = logging.getLogger("dashboard.realtime")
@@ -171,7 +171,7 @@ class CoreNamespace(PackageNamespace):
         if (pushes := of_app()) is not None:
             pushes.left()
 
-    @require("core.view")
+    @signed_in  # the clock round trip of package pages (camera frame age): no data of its own
     def on_ping(self, data=None):
         return {"ok": True, "t": time.time(), "echo": data if isinstance(data, (int, float, str)) else None}
 

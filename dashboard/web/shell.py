@@ -11,7 +11,7 @@ from sqlalchemy import text
 
 from .. import __version__
 from ..auth import audit, sessions, setup_link, users
-from ..auth.permissions import public, require
+from ..auth.permissions import public, require, signed_in
 from ..state import state
 from .rest import ApiBlueprint, openapi_document
 from pydantic import BaseModel
@@ -52,7 +52,7 @@ def create_shell_blueprint(limiter) -> Blueprint:
         return response.status_code in (400, 401)
 
     @bp.route("/")
-    @require("core.view")
+    @signed_in  # where every login lands: a role of package permissions only (no core.view) too
     def home():
         return render_template("home.html")
 
@@ -85,7 +85,7 @@ def create_shell_blueprint(limiter) -> Blueprint:
         return redirect(safe_next(request.form.get("next")))
 
     @bp.route("/logout", methods=["POST"])
-    @require("core.view")
+    @signed_in
     def logout():
         st = state()
         if current_user.kind == "session":
@@ -95,7 +95,7 @@ def create_shell_blueprint(limiter) -> Blueprint:
         return redirect(url_for("shell.login"))
 
     @bp.route("/reauth", methods=["GET", "POST"])
-    @require("core.view")
+    @signed_in  # a package's dangerous permission asks for it, whether or not the role has core.view
     def reauth():
         st = state()
         if current_user.kind != "session":

@@ -20,10 +20,13 @@ def full_app(make_app):
     return make_app(packages=[HELLO, BROKEN / "hidden"])
 
 
+SIGNED_IN = object()  # a case's "permission" when any logged-in account may (``@signed_in``)
+
+
 def expected_grants(app):
     """What the manifests declare: permission -> roles (admin holds all)."""
     grants = app.extensions[EXTENSION].registry.default_grants()
-    return lambda role, perm: role == "admin" or role in grants.get(perm, [])
+    return lambda role, perm: perm is SIGNED_IN or role == "admin" or role in grants.get(perm, [])
 
 
 def fill(rule: str, values: dict) -> str:
@@ -55,7 +58,8 @@ def cases(app):
                     out.append((method, url, permission, set(rule.arguments) <= set(args)))
             else:
                 url = fill(rule.rule, SAMPLE)
-                out.append((method, url, view._permission, not rule.arguments))
+                perm = SIGNED_IN if getattr(view, "_signed_in", False) else view._permission
+                out.append((method, url, perm, not rule.arguments))
     return out
 
 
@@ -139,7 +143,7 @@ def test_matrix_over_every_socketio_event(full_app, accounts_for):
     for ns_name, ns in namespaces.items():
         for event, handler in ns.handlers().items():
             assert declared(handler), f"{ns_name} {event} declares no permission"
-            perm = handler._permission
+            perm = SIGNED_IN if getattr(handler, "_signed_in", False) else handler._permission
             anon = socketio.test_client(full_app, namespace=ns_name)
             assert not anon.is_connected(ns_name)
             for role in ROLES:
