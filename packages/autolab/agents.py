@@ -4,7 +4,6 @@ pipes pointing at a robot's AIDO endpoint on this host."""
 
 from __future__ import annotations
 
-import ctypes
 import os
 import re
 import signal
@@ -17,8 +16,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from . import children
+
 NAME = r"^[a-z][a-z0-9_-]{1,47}$"
-PR_SET_PDEATHSIG = 1
 LOG_LINES = 400
 
 
@@ -118,21 +118,16 @@ class Running:
         return "\n".join(self.lines)
 
 
-def _die_with_parent() -> None:
-    """In the child: end when the dashboard ends, even by SIGKILL (a lost agent must not keep
-    its robot's pipes)."""
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-
-
 class RunningProcess(Running):
     def __init__(self, spec: AgentSpec, fifos: Path, robot: str, workdir: Path):
         super().__init__()
         env = {**os.environ, **spec.env, **fifo_env(fifos, robot)}
         env.pop("PYTHONPATH", None)  # the agent has its own environment, not the dashboard's
         try:
-            self.proc = subprocess.Popen(spec.command, cwd=workdir, env=env, stdin=subprocess.DEVNULL,
-                                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                         errors="replace", start_new_session=True, preexec_fn=_die_with_parent)
+            # ends with the dashboard, even by SIGKILL, and not with the job's thread (children.py)
+            self.proc = children.start(spec.command, cwd=workdir, env=env, stdin=subprocess.DEVNULL,
+                                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                       errors="replace", start_new_session=True)
         except (FileNotFoundError, PermissionError, NotADirectoryError) as exc:
             raise AgentUnusable(f"cannot start {spec.command[0]!r}: {exc.strerror or exc}") from exc
         threading.Thread(target=self._read, daemon=True, name=f"agent log {robot}").start()

@@ -6,7 +6,6 @@ no second port is open to the lab and no recording leaves without the dashboard'
 
 from __future__ import annotations
 
-import ctypes
 import http.client
 import os
 import signal
@@ -22,10 +21,11 @@ import rerun_cli  # the rerun-sdk wheel's binary, the viewer of the SDK's own ve
 
 from dashboard.api import NotFound, Unavailable, require
 
+from . import children
+
 BINARY = Path(rerun_cli.__file__).parent / "rerun"
 PASSED_HEADERS = ("content-type", "content-length", "cache-control", "etag", "last-modified", "content-encoding")
 START_TIMEOUT_S = 20
-PR_SET_PDEATHSIG = 1
 
 
 def free_port() -> int:
@@ -34,63 +34,49 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def _die_with_parent() -> None:
-    """In the child: end when the thread that started it (the viewer's owner, alive as long as the
-    dashboard) ends, even when the dashboard is killed."""
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-
-
 class Viewer:
-    """One ``rerun --serve-web`` process, started on first use by a thread of its own (the
-    child dies with that thread, so never with a short-lived request thread) in a session of its
-    own (the binary can leave children: the whole group is ended on stop)."""
+    """One ``rerun --serve-web`` process, started on first use, that ends with the dashboard and
+    not with the request that started it (children.py), in a session of its own (the binary can
+    leave children: the whole group is ended on stop)."""
 
     def __init__(self, home: Path):
         self.home = home  # rerun's config (analytics off) lives in this HOME, not the user's
         self.port: int | None = None
         self._proc: subprocess.Popen | None = None
         self._lock = threading.Lock()
-        self._started = threading.Event()
-        self._stopped = threading.Event()
-        self._error: str | None = None
 
     def ensure(self) -> int:
         with self._lock:
             if self._proc is not None and self._proc.poll() is None:
                 return self.port
-            self._started.clear()
-            self._stopped.clear()
-            self._error = None
-            threading.Thread(target=self._own, daemon=True, name="autolab rerun viewer").start()
-            if not self._started.wait(START_TIMEOUT_S) or self._error:
+            try:
+                self._start_locked()
+            except (OSError, subprocess.SubprocessError) as exc:
                 self._stop_locked()
-                raise RuntimeError(self._error or "the rerun web viewer did not start")
+                raise RuntimeError(f"the rerun web viewer cannot run: {exc}") from exc
+            except RuntimeError:
+                self._stop_locked()
+                raise
             return self.port
 
-    def _own(self) -> None:
-        try:
-            self.home.mkdir(parents=True, exist_ok=True)
-            env = {"HOME": str(self.home), "PATH": os.environ.get("PATH", "/usr/bin:/bin")}
-            subprocess.run([str(BINARY), "analytics", "disable"], env=env, capture_output=True, timeout=60)
-            self.port = free_port()
-            # a URL argument makes it serve the viewer only (no gRPC server); the page says what to open
-            self._proc = subprocess.Popen(
-                [str(BINARY), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(self.port),
-                 "http://127.0.0.1:1/none.rrd"], env=env, cwd=self.home, stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
-            deadline = time.monotonic() + START_TIMEOUT_S
-            while time.monotonic() < deadline and self._proc.poll() is None:
-                try:
-                    socket.create_connection(("127.0.0.1", self.port), timeout=0.5).close()
-                    break
-                except OSError:
-                    time.sleep(0.1)
-            else:
-                self._error = f"the rerun web viewer did not start (exit code {self._proc.poll()})"
-        except (OSError, subprocess.SubprocessError) as exc:
-            self._error = f"the rerun web viewer cannot run: {exc}"
-        self._started.set()
-        self._stopped.wait()  # the child lives as long as this thread
+    def _start_locked(self) -> None:
+        self.home.mkdir(parents=True, exist_ok=True)
+        env = {"HOME": str(self.home), "PATH": os.environ.get("PATH", "/usr/bin:/bin")}
+        subprocess.run([str(BINARY), "analytics", "disable"], env=env, capture_output=True, timeout=60)
+        self.port = free_port()
+        # a URL argument makes it serve the viewer only (no gRPC server); the page says what to open
+        self._proc = children.start(
+            [str(BINARY), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(self.port),
+             "http://127.0.0.1:1/none.rrd"], env=env, cwd=self.home, stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL, start_new_session=True)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while time.monotonic() < deadline and self._proc.poll() is None:
+            try:
+                socket.create_connection(("127.0.0.1", self.port), timeout=0.5).close()
+                return
+            except OSError:
+                time.sleep(0.1)
+        raise RuntimeError(f"the rerun web viewer did not start (exit code {self._proc.poll()})")
 
     def stop(self) -> None:
         with self._lock:
@@ -98,7 +84,6 @@ class Viewer:
 
     def _stop_locked(self) -> None:
         proc, self._proc = self._proc, None
-        self._stopped.set()
         if proc is None or proc.poll() is not None:
             return
         try:
@@ -107,7 +92,8 @@ class Viewer:
         except (ProcessLookupError, subprocess.TimeoutExpired):
             try:
                 os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
+                proc.wait(timeout=5)
+            except (ProcessLookupError, subprocess.TimeoutExpired):
                 pass
 
 
