@@ -102,6 +102,29 @@ class Cluster:
         return resp.json()
 
 
+def call(client: socketio.Client, event: str, data, namespace: str = "/teleop"):
+    """A Socket.IO event and its answer (the teleop namespace unless told)."""
+    return client.call(event, data, namespace=namespace, timeout=10)
+
+
+def speed(cluster: Cluster) -> float:
+    """How fast the robot moves, as B reports it."""
+    return abs((cluster.state(via=cluster.b)["measured"] or {}).get("v") or 0.0)
+
+
+def driver_and_asker(cluster: Cluster, driver: str = "op1", asker: str = "op2") -> tuple:
+    """``driver`` joined through A and holding the lease, ``asker`` joined through B and refused
+    it (so its request for control waits): the two clients, and the asker's refusal."""
+    driving = cluster.sio(driver, "/teleop", via=cluster.a)
+    asking = cluster.sio(asker, "/teleop", via=cluster.b)
+    assert call(driving, "join", {"robot": ROBOT})["ok"]
+    assert call(asking, "join", {"robot": ROBOT})["ok"]
+    assert call(driving, "acquire", {"robot": ROBOT})["ok"]
+    held = call(asking, "acquire", {"robot": ROBOT})
+    assert held["ok"] is False and held["error"]["code"] == "lease_held", held
+    return driving, asking, held
+
+
 PRIMARY_ONLY = ["autolab", "ide"]  # their job runner and services run in the primary process (A)
 
 

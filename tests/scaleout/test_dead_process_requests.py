@@ -8,23 +8,13 @@ import time
 import pytest
 from helpers import wait_for
 
-from cluster import LEASE_TIMEOUT_S, ROBOT, kill
+from cluster import LEASE_TIMEOUT_S, ROBOT, call, driver_and_asker, kill
 
 pytestmark = pytest.mark.timeout(300)  # starts the whole cluster
 
 
-def call(client, event, data, namespace="/teleop"):
-    return client.call(event, data, namespace=namespace, timeout=10)
-
-
 def test_a_dead_process_s_requests_leave_the_lease_its_driver_keeps(cluster):
-    driver = cluster.sio("op1", "/teleop", via=cluster.a)
-    asker = cluster.sio("op2", "/teleop", via=cluster.b)
-    assert call(driver, "join", {"robot": ROBOT})["ok"]
-    assert call(asker, "join", {"robot": ROBOT})["ok"]
-    assert call(driver, "acquire", {"robot": ROBOT})["ok"]
-    held = call(asker, "acquire", {"robot": ROBOT})
-    assert held["ok"] is False and held["error"]["code"] == "lease_held", held
+    driver, _asker, _held = driver_and_asker(cluster)
     stop, failures = threading.Event(), []
 
     def keep_driving():  # the driver on A holds the lease: a (zero) command every 0.3 s

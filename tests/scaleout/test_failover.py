@@ -8,17 +8,9 @@ import pytest
 import requests
 from helpers import wait_for
 
-from cluster import LEASE_TIMEOUT_S, ROBOT, kill
+from cluster import LEASE_TIMEOUT_S, ROBOT, call, kill, speed
 
 pytestmark = pytest.mark.timeout(300)  # starts the whole cluster, waits out a lease
-
-
-def call(client, event, data, namespace="/teleop"):
-    return client.call(event, data, namespace=namespace, timeout=10)
-
-
-def speed(cluster) -> float:
-    return abs((cluster.state(via=cluster.b)["measured"] or {}).get("v") or 0.0)
 
 
 def test_killing_a_leaves_b_serving_and_a_s_robot_stops(cluster):

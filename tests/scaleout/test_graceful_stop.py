@@ -8,17 +8,9 @@ import pytest
 import requests
 from helpers import wait_for
 
-from cluster import ROBOT
+from cluster import ROBOT, call, speed
 
 pytestmark = pytest.mark.timeout(300)
-
-
-def call(client, event, data, namespace="/teleop"):
-    return client.call(event, data, namespace=namespace, timeout=10)
-
-
-def speed(cluster) -> float:
-    return abs((cluster.state(via=cluster.b)["measured"] or {}).get("v") or 0.0)
 
 
 def test_sigterm_to_a_frees_its_lease_at_once_and_b_drives(cluster):

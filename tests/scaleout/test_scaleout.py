@@ -6,13 +6,9 @@ import pytest
 import requests
 from helpers import wait_for
 
-from cluster import ROBOT
+from cluster import ROBOT, call, driver_and_asker
 
 pytestmark = pytest.mark.timeout(300)  # the module's first test starts the whole cluster
-
-
-def call(client, event, data, namespace="/teleop"):
-    return client.call(event, data, namespace=namespace, timeout=10)
 
 
 def test_both_processes_serve_one_database_through_nginx(cluster):
@@ -107,13 +103,7 @@ def test_a_drive_page_on_a_sees_a_driver_who_took_control_via_b(cluster):
 
 
 def test_a_lease_taken_via_a_blocks_a_driver_on_b(cluster):
-    driver = cluster.sio("op1", "/teleop", via=cluster.a)
-    other = cluster.sio("op2", "/teleop", via=cluster.b)
-    assert call(driver, "join", {"robot": ROBOT})["ok"]
-    assert call(other, "join", {"robot": ROBOT})["ok"]
-    assert call(driver, "acquire", {"robot": ROBOT})["ok"]
-    held = call(other, "acquire", {"robot": ROBOT})
-    assert held["ok"] is False and held["error"]["code"] == "lease_held", held
+    driver, other, held = driver_and_asker(cluster)
     assert "op1 is driving" in held["error"]["message"]
     refused = call(other, "drive", {"robot": ROBOT, "v": 0.3, "omega": 0, "seq": 1})
     assert refused["error"]["code"] == "not_driver"
