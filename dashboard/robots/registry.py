@@ -41,7 +41,8 @@ class Robots:
             if token_file is None:
                 raise ValueError(f"robot {address}: no link token: set robot_token_file")
             kind, _, needs_tls = parse_connect(address)
-            ca_file = settings.ca_file or config.robot_tls_ca
+            # the lab CA is the default for robots that name neither a CA nor a pinned certificate
+            ca_file = settings.ca_file or (None if settings.fingerprint else config.robot_tls_ca)
             secure = kind == "tcp" and (needs_tls or settings.fingerprint or ca_file)
             trust = Trust(ca_file, settings.fingerprint, settings.server_name) if secure else None
             links.append(RobotLink(address, read(token_file), "dashboard", trust=trust, on_change=on_change))

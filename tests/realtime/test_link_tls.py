@@ -89,6 +89,23 @@ def test_a_robot_signed_by_the_lab_ca_connects(tls_agent, linked):
     assert link.call("describe")["name"] == "testbot"
 
 
+def test_a_pinned_robot_is_not_held_to_the_lab_ca(tmp_path, tls_agent, linked):
+    """The lab CA (robot_tls_ca) is the default for robots without a pin or CA of their own: a
+    self-signed, pinned robot beside CA-signed ones connects (docs/configuration.md)."""
+    _, _, cert_file, key_file = make_certificate(tmp_path, "solo-robot")  # self-signed
+    port = free_port()
+    solo = AgentProcess(tmp_path / "solo", "--listen", f"tcp:127.0.0.1:{port}", "--tls-cert", str(cert_file),
+                        "--tls-key", str(key_file))
+    try:
+        address = f"tls:127.0.0.1:{port}"
+        app, link = linked(robots=[address], robot_tls_ca=str(tls_agent.ca_file),
+                           robot_links={address: {"fingerprint": certificate_fingerprint(cert_file),
+                                                  "token_file": str(solo.token_file)}})
+        assert link.wait_online(10), link.last_error
+    finally:
+        solo.stop()
+
+
 def test_a_robot_signed_by_another_ca_is_refused(tmp_path, tls_agent, linked):
     _, _, other_ca, _ = make_certificate(tmp_path, "other-ca", ca=True)
     app, link = linked(robots=[tls_agent.tls_address], robot_token_file=str(tls_agent.token_file),
