@@ -18,7 +18,6 @@ from urllib.parse import urlsplit, urlunsplit
 
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_serializer, field_validator, model_validator
-from pydantic_settings import BaseSettings, InitSettingsSource, SettingsConfigDict
 
 SETTINGS_FILE = "settings.toml"
 SECRET_FILE = "secret_key"
@@ -61,12 +60,12 @@ class RobotLinkSettings(BaseModel):
         return None if value is None else normalize(value)
 
 
-class Config(BaseSettings):
-    """Everything the dashboard process needs to boot. Validated once at start."""
+class Config(BaseModel):
+    """Everything the dashboard process needs to boot. Validated once at start, by
+    ``load_config``: only that reads the environment and the settings file (with
+    pydantic-settings, which the serving worker, handed a validated Config, never loads)."""
 
-    model_config = SettingsConfigDict(
-        env_prefix="DASHBOARD_", env_nested_delimiter="__", extra="forbid"
-    )
+    model_config = ConfigDict(extra="forbid")
 
     data_dir: Path = Field(default_factory=default_data_dir)
     host: str = "127.0.0.1"
@@ -196,7 +195,12 @@ def load_config(data_dir: str | Path | None = None, **cli: Any) -> Config:
     file_values = read_settings_file(data_dir / SETTINGS_FILE)
     file_values.pop("data_dir", None)  # the file lives in the data dir; it cannot move it
 
-    class _Layered(Config):
+    # here, not at load: a process handed a validated Config (gunicorn's worker) never needs it (~5 MiB)
+    from pydantic_settings import BaseSettings, InitSettingsSource, SettingsConfigDict
+
+    class _Layered(BaseSettings, Config):
+        model_config = SettingsConfigDict(env_prefix="DASHBOARD_", env_nested_delimiter="__", extra="forbid")
+
         @classmethod
         def settings_customise_sources(cls, settings_cls, init_settings, env_settings, **_):
             return (init_settings, env_settings, InitSettingsSource(settings_cls, file_values))
