@@ -147,13 +147,13 @@ def _server_options(command):
 def serve(data_dir, host, port, safe_mode, public_url, log_level, robots, robot_token_file, max_request_bytes,
           dev, **server):
     """Start the dashboard (prints a setup link while no admin exists)."""
-    from .server import ServerSettings, serve as run
+    from .server import ServerSettings, configure_logging, serve as run
 
     addresses = [a.strip() for item in robots for a in item.split(",") if a.strip()] or None
     config = _config(data_dir, host=host, port=port, safe_mode=safe_mode, public_url=public_url,
                      log_level=log_level, robots=addresses, robot_token_file=robot_token_file,
                      max_request_bytes=max_request_bytes)
-    logging.basicConfig(level=config.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configure_logging(config.log_level)
     run(config, ServerSettings(**server), dev=dev)
 
 

@@ -4,8 +4,12 @@ The production server is gunicorn with its threaded worker (gthread): one worker
 because Socket.IO sessions, robot links and camera fan-outs live in one process, and many
 threads, because every WebSocket, MJPEG viewer and long-poll holds one for as long as it lasts
 (a thread is started only when all others are busy, so the limit costs nothing while idle).
-The app is built in the worker (nothing of it runs in the small master process, which only
-restarts the worker if it dies). ``--dev`` serves on Werkzeug's development server instead.
+The app is built in the worker, and nothing of it runs in the master, which only restarts the
+worker if it dies: ``serve`` hands the validated configuration to a fresh interpreter that
+runs gunicorn's arbiter alone (``dashboard/server_master.py``, by exec: same process, same PID),
+so the master does not keep the command line's click, pydantic and pydantic-settings (about
+14 MiB of RSS on a robot, bench/footprint.py). ``--dev`` serves on Werkzeug's development
+server instead, in the command's own process.
 
 The worker tunes glibc's malloc as it starts (``tune_malloc``), because with glibc's defaults
 a worker serving camera frames kept growing (bench/soak.py, bench/RESULTS.md "Soak"): at most
@@ -24,14 +28,18 @@ from __future__ import annotations
 import ctypes
 import logging
 import os
+import pickle
 import signal
 import socket
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
-from .config import Config
+if TYPE_CHECKING:  # not at run time: the master process never loads the configuration's pydantic
+    from .config import Config
 
 log = logging.getLogger("dashboard")
 
@@ -87,6 +95,14 @@ def fix_mmap_threshold(threshold: int = MMAP_THRESHOLD) -> bool:
     if chosen or not _is_glibc():
         return False
     return ctypes.CDLL(None).mallopt(M_MMAP_THRESHOLD, threshold) == 1
+
+
+LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+
+
+def configure_logging(level: str) -> None:
+    """The dashboard's log lines on stderr (the command's process, and the worker)."""
+    logging.basicConfig(level=level.upper(), format=LOG_FORMAT)
 
 
 def _is_glibc() -> bool:
@@ -219,7 +235,8 @@ def gunicorn_options(config: Config, settings: ServerSettings) -> dict:
     }
 
 
-def _gunicorn_app(config: Config, settings: ServerSettings):
+def _gunicorn_app(options: dict, config_pickle: bytes):
+    """gunicorn with ``options``; its worker builds the app from the pickled, validated Config."""
     from gunicorn.app.base import BaseApplication
 
     class DashboardServer(BaseApplication):
@@ -228,7 +245,7 @@ def _gunicorn_app(config: Config, settings: ServerSettings):
         shutdown: _Shutdown | None = None
 
         def load_config(self):
-            for name, value in gunicorn_options(config, settings).items():
+            for name, value in options.items():
                 self.cfg.set(name, value)
             self.cfg.set("post_fork", self._worker_started)
             self.cfg.set("post_worker_init", self._worker_ready)
@@ -236,6 +253,8 @@ def _gunicorn_app(config: Config, settings: ServerSettings):
             self.cfg.set("worker_exit", self._worker_exit)
 
         def load(self):  # in the worker process
+            config = pickle.loads(config_pickle)  # dashboard.config, pydantic: in the worker only
+            configure_logging(config.log_level)
             app, st = _build(config)
             self.shutdown = _Shutdown(app, st)
             return app
@@ -336,4 +355,30 @@ def serve(config: Config, settings: ServerSettings | None = None, dev: bool = Fa
         return
     settings = settings or ServerSettings()
     log.debug("server settings: %s", asdict(settings))
-    _gunicorn_app(config, settings).run()
+    _exec_master(gunicorn_options(config, settings), pickle.dumps(config))
+
+
+def _exec_master(options: dict, config_pickle: bytes) -> None:
+    """Become gunicorn's master in a fresh interpreter (``os.execv``: this process, its PID,
+    signals and output stay), handing it the options and the validated configuration in an
+    unlinked file on an inherited descriptor (not in argv or the environment: the
+    configuration can hold the secret key and database passwords)."""
+    handover = tempfile.TemporaryFile()
+    pickle.dump((options, config_pickle), handover)
+    handover.flush()
+    handover.seek(0)
+    os.set_inheritable(handover.fileno(), True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # -P and a file, not -m: nothing of the working directory goes on sys.path (a dashboard/
+    # folder there would be imported instead of this one)
+    master = os.path.join(os.path.dirname(os.path.abspath(__file__)), "server_master.py")
+    os.execv(sys.executable, [sys.executable, "-P", master, str(handover.fileno())])
+
+
+def run_master(handover_fd: int) -> None:
+    """In the exec'd interpreter: read the handover, then run gunicorn until it stops. Only the
+    options and the configuration's bytes are read here; the worker unpickles the config."""
+    with os.fdopen(handover_fd, "rb") as handover:
+        options, config_pickle = pickle.load(handover)
+    _gunicorn_app(options, config_pickle).run()
