@@ -10,7 +10,6 @@ from enum import Enum
 from pathlib import Path
 from typing import Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 EXERCISE_ID = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
@@ -86,6 +85,8 @@ class ExerciseError(ValueError):
 
 
 def load_file(path: Path) -> Exercise:
+    import yaml  # here, not at load: a dashboard no course uses does not keep PyYAML (issue 18)
+
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except UnicodeDecodeError as exc:

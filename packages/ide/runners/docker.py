@@ -7,11 +7,15 @@ labels that let a restarted dashboard find the containers it owns."""
 
 from __future__ import annotations
 
+import os
 import time
 
 from . import RunnerUnavailable
 
 RETRY_S = 10.0  # after a failed connection, answer from memory for this long
+# where docker.from_env() looks without DOCKER_HOST (the SDK's docker.constants.DEFAULT_UNIX_SOCKET;
+# tests/unit/test_started_dashboard_imports.py checks they agree)
+DEFAULT_SOCKET = "/var/run/docker.sock"
 
 LABEL = "org.robot-dashboard"
 WORKSPACE = "/workspace"
@@ -38,6 +42,13 @@ class DockerRunner:
         if self._client is None:
             if self._failure and time.monotonic() - self._failure[0] < RETRY_S:
                 raise self._failure[1]
+            if not (self.settings.docker_url or os.environ.get("DOCKER_HOST") or os.path.exists(DEFAULT_SOCKET)):
+                # no engine to ask: answered without loading the SDK (~1.6 MiB of RSS
+                # that a robot without Docker would keep for nothing; issue 18)
+                error = RunnerUnavailable(f"no Docker engine answers (no {DEFAULT_SOCKET}, DOCKER_HOST unset); "
+                                          "install docker.io and start it, or set the IDE runner to 'local'")
+                self._failure = (time.monotonic(), error)
+                raise error
             try:
                 import docker
 
