@@ -18,6 +18,10 @@ from werkzeug.serving import make_server
 
 from dashboard.cms.loader import MODULE_ROOT
 
+# a watcher thread that dies of an exception fails its test, not only warns (the reader must end
+# quietly however its WebSocket is closed)
+pytestmark = pytest.mark.filterwarnings("error::pytest.PytestUnhandledThreadExceptionWarning")
+
 ROBOT = "testbot"
 CAMERA = f"{ROBOT}/front"
 
@@ -70,28 +74,51 @@ class Watcher:
         while True:
             try:
                 msg = self.ws.recv()
-            except Exception:
-                return  # closed
-            if msg == "2":
-                self.ws.send("3")  # engine.io ping -> pong
-            elif isinstance(msg, str) and msg.startswith(self.HEAD):  # a frame; its attachment comes next
-                if meta is not None:
-                    self.errors.append("a frame event without its attachment")
-                body = msg[len(self.HEAD):]
-                ack_id, meta = int(body[:body.index("[")]), json.loads(body[body.index("["):])[1]
-            elif isinstance(msg, str):
-                self.replies.append(msg)
-            elif meta is None:
-                self.errors.append("an attachment without its frame event")
-            else:
-                self.frames.append({**meta, "data": bytes(msg), "received": time.time()})
-                if self.ack:
-                    self.ws.send(f"43/camera,{ack_id}[true]")
-                ack_id, meta = None, None
+                if msg == "2":
+                    self.ws.send("3")  # engine.io ping -> pong
+                elif isinstance(msg, str) and msg.startswith(self.HEAD):  # a frame; its attachment comes next
+                    if meta is not None:
+                        self.errors.append("a frame event without its attachment")
+                    body = msg[len(self.HEAD):]
+                    ack_id, meta = int(body[:body.index("[")]), json.loads(body[body.index("["):])[1]
+                elif isinstance(msg, str):
+                    self.replies.append(msg)
+                elif meta is None:
+                    self.errors.append("an attachment without its frame event")
+                else:
+                    self.frames.append({**meta, "data": bytes(msg), "received": time.time()})
+                    if self.ack:
+                        self.ws.send(f"43/camera,{ack_id}[true]")
+                    ack_id, meta = None, None
+            except (OSError, websocket.WebSocketException):  # closed by the test (close()) or the server
+                return
 
     def close(self):
         self.ws.close()
         self._thread.join(5)
+
+
+class ClosedAtAck(Watcher):
+    """A watcher whose WebSocket's socket is closed between a frame (once it watches) and that
+    frame's acknowledgement: where a test's close() can land (a clean-clone run logged EBADF
+    from that send)."""
+
+    watching = closed_at_ack = False
+
+    def __init__(self, app):
+        super().__init__(app)
+        self.watching = True
+
+    @property
+    def ack(self) -> bool:
+        if self.watching and not self.closed_at_ack:
+            self.closed_at_ack = True
+            self.ws.sock.close()
+        return True
+
+    @ack.setter
+    def ack(self, value: bool) -> None:
+        pass
 
 
 class SlowReader:
@@ -152,6 +179,14 @@ def test_direct_frames_reach_every_watcher_and_silent_ones_delay_nobody(served):
     for w in [silent, *watchers]:
         w.close()
     assert wait_for(lambda: fanout_watchers(served) == 0, 5)  # disconnected watchers are dropped
+
+
+def test_a_watcher_closed_while_it_acknowledges_ends_quietly(served):
+    watcher = ClosedAtAck(served)
+    assert wait_for(lambda: watcher.closed_at_ack, 10), "no frame came"
+    watcher._thread.join(10)
+    assert not watcher._thread.is_alive()  # and it did not die of the send (pytestmark)
+    assert wait_for(lambda: fanout_watchers(served) == 0, 10)  # the server dropped it too
 
 
 def test_a_partly_sent_frame_never_interleaves_with_other_messages(served):
