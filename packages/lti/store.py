@@ -1,6 +1,7 @@
 """The package's tables and plain reads and writes of them: registered platforms, the one-time
-login states, launches, and the one-time codes that hand a launch to another window or back to
-the course (deep linking). Rules live in launch.py and views.py; this module only stores."""
+login states, launches, the one-time codes that hand a launch to another window or back to
+the course (deep linking), and the tool's own key pair (one per installation: every process on
+the database signs with it). Rules live in launch.py, keys.py and views.py; this module only stores."""
 
 from __future__ import annotations
 
@@ -55,9 +56,20 @@ def _user_name(conn) -> None:
     conn.execute(text('ALTER TABLE lti_launches RENAME COLUMN "user" TO user_name'))
 
 
+def _tool_key(conn) -> None:
+    # The tool's key pair, shared by every process of the installation (it was a file in each
+    # process's data dir). id is always 1: the table holds one key. The public JWK is its own
+    # column so the JWKS endpoint never reads the private key.
+    conn.execute(text(
+        "CREATE TABLE lti_tool_key (id INTEGER PRIMARY KEY CHECK (id = 1), kid TEXT NOT NULL, "
+        "public_jwk TEXT NOT NULL, private_pem TEXT NOT NULL, origin TEXT NOT NULL, "
+        "created_at DOUBLE PRECISION NOT NULL)"))
+
+
 MIGRATIONS = [Migration(1, "platforms, logins, launches, one-time codes", _create),
               Migration(2, "a login's browser binding and initiation parameters", _login_binding),
-              Migration(3, "a launch's account in user_name (user is reserved in PostgreSQL)", _user_name)]
+              Migration(3, "a launch's account in user_name (user is reserved in PostgreSQL)", _user_name),
+              Migration(4, "the tool's key pair, one for every process", _tool_key)]
 
 # The tables as the migrations above leave them, for the queries below (the migrations make them).
 _meta = MetaData()
@@ -86,6 +98,11 @@ codes = Table(
     Column("code", Text, primary_key=True), Column("kind", Text, nullable=False),
     Column("data", Text, nullable=False), Column("expires_at", Float, nullable=False),
     Column("used", Integer, nullable=False))
+tool_key = Table(
+    "lti_tool_key", _meta,
+    Column("id", Integer, primary_key=True), Column("kid", Text, nullable=False),
+    Column("public_jwk", Text, nullable=False), Column("private_pem", Text, nullable=False),
+    Column("origin", Text, nullable=False), Column("created_at", Float, nullable=False))
 
 PLATFORM_FIELDS = ("id", "issuer", "client_id", "deployment_ids", "auth_login_url", "auth_token_url",
                    "jwks_url", "learner_role", "created_at")
@@ -210,3 +227,37 @@ class Store:
                                     codes.c.expires_at >= self.clock())
                 .values(used=1).returning(codes.c.data)).scalar()
         return None if data is None else json.loads(data)
+
+    # -- the tool's key pair --------------------------------------------------------------------
+    def tool_key(self, private: bool = False) -> dict[str, Any] | None:
+        """The stored key: kid, public_jwk (a dict), origin, created_at, and private_pem only
+        when ``private`` (signing needs it; publishing the JWKS does not). None before the first."""
+        columns = [tool_key.c.kid, tool_key.c.public_jwk, tool_key.c.origin, tool_key.c.created_at]
+        if private:
+            columns.append(tool_key.c.private_pem)
+        with self.db.read() as conn:
+            row = conn.execute(select(*columns).where(tool_key.c.id == 1)).mappings().first()
+        return _key(row)
+
+    def keep_tool_key(self, kid: str, public_jwk: dict, private_pem: str, origin: str) -> dict[str, Any]:
+        """Store this key unless one is stored already; the stored one (with private_pem),
+        whichever process stored it. Write transactions run one at a time (SQLite's BEGIN
+        IMMEDIATE, PostgreSQL's advisory lock: storage/database.py), so processes starting at
+        once on an empty database all end with the first one's key."""
+        with self.db.transaction() as conn:
+            row = conn.execute(select(tool_key).where(tool_key.c.id == 1)).mappings().first()
+            if row is None:
+                conn.execute(insert(tool_key).values(id=1, kid=kid, public_jwk=json.dumps(public_jwk),
+                                                     private_pem=private_pem, origin=origin,
+                                                     created_at=self.clock()))
+                row = conn.execute(select(tool_key).where(tool_key.c.id == 1)).mappings().first()
+        return _key(row)
+
+
+def _key(row) -> dict[str, Any] | None:
+    if row is None:
+        return None
+    data = dict(row)
+    data.pop("id", None)
+    data["public_jwk"] = json.loads(data["public_jwk"])
+    return data

@@ -11,7 +11,7 @@ from pathlib import Path
 from dashboard.api import Conflict, Invalid, NotFound, admin, external_account
 
 from . import ags, checks, exercises, grants, launch
-from .keys import ToolKey
+from .keys import KEY_FILE, ToolKey
 from .store import Store
 
 LOGIN_TTL_S = 300  # the platform answers a login at once; a state lives a few minutes
@@ -35,7 +35,7 @@ def _check_url(field: str, url: str) -> str:
 class Tool:
     def __init__(self, db, data_dir: Path, bundled_exercises: Path):
         self.store = Store(db)
-        self.key = ToolKey.load_or_create(data_dir)
+        self.key = ToolKey(self.store, legacy_file=data_dir / KEY_FILE)  # one key in the database
         self.jwks = launch.JwksCache()
         self.exercise_dirs = (bundled_exercises, data_dir / "exercises")
         self.workspaces = data_dir / "workspaces"  # also the IDE's for this package's service (ide-services.toml)

@@ -182,7 +182,7 @@ def test_lti_launches_written_before_the_user_column_was_renamed_are_kept(db):
     with db.transaction() as conn:
         conn.execute(text('INSERT INTO lti_launches (id, platform_id, "user", sub, exercise, created_at) '
                           "VALUES ('l1', 1, 'lti-ada', 's', 'drive', 1.5)"))
-    assert migrate(db, "lti", lti_store.MIGRATIONS) == 3
+    assert migrate(db, "lti", lti_store.MIGRATIONS) == len(lti_store.MIGRATIONS)
     store = lti_store.Store(db)
     assert store.launch("l1")["user"] == "lti-ada" and store.learner_platform_ids("lti-ada") == [1]
 

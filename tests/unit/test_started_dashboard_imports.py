@@ -61,28 +61,31 @@ def test_a_dashboard_started_as_the_worker_has_not_loaded_the_config_loaders_yam
     assert json.loads(result.stdout.decode().strip().splitlines()[-1]) == ["flask", "pydantic"]  # the check sees
 
 
-def _keys_module():
+def _lti_module(name: str):
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("lti_keys", ROOT / "packages" / "lti" / "keys.py")
+    spec = importlib.util.spec_from_file_location(f"lti_{name}", ROOT / "packages" / "lti" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
 def test_the_tool_key_is_made_on_first_use_and_signs_what_its_jwks_verifies(tmp_path):
-    keys = _keys_module()
-    key = keys.ToolKey.load_or_create(tmp_path)
-    assert not (tmp_path / keys.KEY_FILE).exists()  # nothing yet: a dashboard no course uses
+    from dashboard.storage import Database, migrate
+
+    keys, store = _lti_module("keys"), _lti_module("store")
+    db = Database(f"sqlite:///{tmp_path / 'd.db'}")
+    migrate(db, "lti", store.MIGRATIONS)
+    key = keys.ToolKey(store.Store(db))
+    assert store.Store(db).tool_key() is None  # nothing yet: a dashboard no course uses
     jwks = key.jwks()
-    path = tmp_path / keys.KEY_FILE
-    assert path.exists() and path.stat().st_mode & 0o777 == 0o600
     token = key.sign({"sub": "tool", "aud": "platform"})
     public = jwt.PyJWKSet.from_dict(jwks)[key.kid].key
     assert jwt.decode(token, public, algorithms=["RS256"], audience="platform")["sub"] == "tool"
     assert jwt.get_unverified_header(token)["kid"] == key.kid
-    again = keys.ToolKey.load_or_create(tmp_path)  # another process, or a restart: the same key
+    again = keys.ToolKey(store.Store(db))  # another process, or a restart: the same key (tests/lti/test_lti_tool_key.py)
     assert again.kid == key.kid and again.jwks() == jwks
+    db.dispose()
 
 
 NO_ENGINE = """
