@@ -220,3 +220,17 @@ def test_publishing_the_stored_jwks_loads_neither_pyjwt_nor_cryptography_s_primi
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout.strip().splitlines()[-1]) == [made, []]
+
+
+def test_two_dashboards_on_one_database_serve_one_jwks_the_old_key_file_s(make_app, tmp_path):
+    """The real apps (the LTI package's Tool and its /lti/jwks.json): A, upgraded, has the key
+    file of before; B, a data dir of its own on the same database, serves A's old key."""
+    url = f"sqlite:///{tmp_path / 'shared.db'}"
+    old, kid = _old_key_file(tmp_path / "a" / "package-data" / "lti")
+    a = make_app(data_dir=tmp_path / "a", database_url=url)
+    b = make_app(data_dir=tmp_path / "b", database_url=url)
+    served = [app.test_client().get("/lti/jwks.json") for app in (a, b)]
+    assert [r.status_code for r in served] == [200, 200] and served[0].json == served[1].json
+    assert [k["kid"] for k in served[1].json["keys"]] == [kid]
+    assert jwt.PyJWKSet.from_dict(served[1].json)[kid].key.public_numbers() == old.public_key().public_numbers()
+    assert not (tmp_path / "b" / "package-data" / "lti" / keys.KEY_FILE).exists()
