@@ -1,10 +1,18 @@
 """Idle memory of the robot-side processes: the dashboard with one viewer, the simulated
 agent, and the ROS-backed agent (issue 18: dashboard <= 80 MiB, ROS agent <= 60 MiB).
 
-Starts everything on loopback / Unix sockets, lets it settle, then samples VmRSS (and PSS,
-which shares libraries fairly) once a second, of each process and its children: the dashboard
-is gunicorn's master and its one worker (both counted; each listed). The viewer is real Chromium (Debian's) on the
-home page, logged in. The ROS agent runs inside scripts/netns-run (needs root and rclpy).
+Starts everything on loopback / Unix sockets, lets it settle, then samples RSS, PSS and USS
+(/proc/PID/smaps_rollup) once a second, of each process and its children: the dashboard is
+gunicorn's master and its one worker (both counted; each listed). The viewer is real Chromium
+(Debian's) on the home page, logged in. The ROS agent runs inside scripts/netns-run (needs root
+and rclpy).
+
+Which figure is "the dashboard's memory": the PSS of master and worker summed. A page the two
+share (the worker is forked from the master) is counted once between them, and a library page
+shared with other programs by its share: that is what the robot loses to the dashboard. The
+sum of their RSS counts the shared pages twice (an upper bound); USS summed (pages only one of
+them maps) is the lower bound, what stopping the dashboard would surely give back. All are
+printed, and each process's RSS (the worker's alone is what `ps` shows for the app).
 
 With --robot-install the dashboard rows are measured a second time with the libraries that only
 the bench, scale and test extras install (aiohttp, redis, websocket-client) made unimportable
@@ -45,19 +53,19 @@ def tree(pid: int) -> list[int]:
     return [pid, *(c.pid for c in proc.children(recursive=True))]
 
 
-def process_memory_mib(pid: int) -> tuple[float, float]:
-    """(RSS, PSS) of one process in MiB."""
+def process_memory_mib(pid: int) -> tuple[float, float, float]:
+    """(RSS, PSS, USS) of one process in MiB; USS: the pages no other process maps."""
     values = {}
     for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines()[1:]:
         key, _, rest = line.partition(":")
         values[key] = int(rest.split()[0])
-    return values["Rss"] / 1024, values["Pss"] / 1024
+    return values["Rss"] / 1024, values["Pss"] / 1024, (values["Private_Clean"] + values["Private_Dirty"]) / 1024
 
 
-def memory_mib(pid: int) -> tuple[float, float]:
-    """(RSS, PSS) in MiB of the process and its children, summed (PSS splits what they share)."""
+def memory_mib(pid: int) -> tuple[float, float, float]:
+    """(RSS, PSS, USS) in MiB of the process and its children, summed (PSS splits what they share)."""
     each = [process_memory_mib(member) for member in tree(pid)]
-    return sum(r for r, _ in each), sum(p for _, p in each)
+    return tuple(sum(values) for values in zip(*each))
 
 
 EXTRAS_ONLY = "aiohttp,redis,websocket"  # [bench], [scale], [test]: not on a robot
@@ -73,16 +81,22 @@ def heavy_loaded(pid: int) -> list[str]:
 
 def sample(pid: int, settle: float, samples: int) -> dict:
     time.sleep(settle)
-    rss, pss = [], []
-    for _ in range(samples):
-        r, p = memory_mib(pid)
-        rss.append(r)
-        pss.append(p)
-        time.sleep(1)
     members = tree(pid)
-    return {"rss_mib": round(statistics.median(rss), 1), "rss_max_mib": round(max(rss), 1),
-            "pss_mib": round(statistics.median(pss), 1), "loaded": heavy_loaded(pid), "processes": len(members),
-            "rss_per_process_mib": [round(process_memory_mib(m)[0], 1) for m in members]}
+    each: list[list[tuple[float, float, float]]] = []  # per sample, per process: (RSS, PSS, USS)
+    for _ in range(samples):
+        each.append([process_memory_mib(m) for m in members])
+        time.sleep(1)
+
+    def median(process: int | None, kind: int) -> float:
+        values = [sum(p[kind] for p in s) if process is None else s[process][kind] for s in each]
+        return round(statistics.median(values), 1)
+
+    return {"rss_mib": median(None, 0), "rss_max_mib": round(max(sum(p[0] for p in s) for s in each), 1),
+            "pss_mib": median(None, 1), "uss_mib": median(None, 2), "loaded": heavy_loaded(pid),
+            "processes": len(members),
+            "rss_per_process_mib": [median(k, 0) for k in range(len(members))],
+            "pss_per_process_mib": [median(k, 1) for k in range(len(members))],
+            "uss_per_process_mib": [median(k, 2) for k in range(len(members))]}
 
 
 def free_port() -> int:
@@ -138,7 +152,7 @@ def dashboard_with_viewer(folder: Path, agent_folder: Path, settle: float, sampl
         subprocess.run([str(BIN / "dashboard"), "users", "add", "viewer", "--role", "viewer", "--data-dir", str(data)],
                        input=PASSWORD + "\n", text=True, check=True, capture_output=True)
         assert requests.get(url + "/healthz", timeout=5).ok
-        at_start = memory_mib(server.pid)[0]
+        at_start = memory_mib(server.pid)[0]  # RSS summed
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=shutil.which("chromium") or "/usr/bin/chromium",
                                         args=CHROMIUM_ARGS)
@@ -211,13 +225,17 @@ def main() -> int:
             else:
                 results["ros agent, one link client"] = ros_agent(tmp, args.settle, args.samples)
     print(json.dumps(results, indent=2))
-    print("\n| process | RSS median (MiB) | RSS max | RSS per process | PSS | heavy libraries loaded |\n"
-          "|---|---|---|---|---|---|")
+    print("\nMedians in MiB. PSS summed is each process's memory (for the dashboard: gunicorn's master\n"
+          "and worker) counted once; RSS summed counts twice what the worker shares with the master;\n"
+          "USS summed is what only they map. Targets (issue 18): dashboard PSS <= 80, ROS agent <= 60.\n")
+    print("| process | PSS (the process's memory) | RSS summed | RSS per process | PSS per process | "
+          "USS summed | heavy libraries loaded |\n|---|---|---|---|---|---|---|")
     for name, r in results.items():
         if "rss_mib" in r:
-            each = " + ".join(str(v) for v in r["rss_per_process_mib"])
-            print(f"| {name} | {r['rss_mib']} | {r['rss_max_mib']} | {each} | {r['pss_mib']} | "
-                  f"{', '.join(r['loaded']) or '-'} |")
+            rss = " + ".join(str(v) for v in r["rss_per_process_mib"])
+            pss = " + ".join(str(v) for v in r["pss_per_process_mib"])
+            print(f"| {name} | {r['pss_mib']} | {r['rss_mib']} (max {r['rss_max_mib']}) | {rss} | {pss} | "
+                  f"{r['uss_mib']} | {', '.join(r['loaded']) or '-'} |")
     return 0
 
 
