@@ -79,9 +79,15 @@ class ToolKey:
         from cryptography.hazmat.primitives.asymmetric import rsa
 
         if self.legacy_file is not None and self.legacy_file.exists():
-            key = serialization.load_pem_private_key(self.legacy_file.read_bytes(), password=None)
+            # a broken file stops here, loudly: a new key in its place would change the kid the
+            # platforms know without anyone noticing
+            try:
+                key = serialization.load_pem_private_key(self.legacy_file.read_bytes(), password=None)
+            except (ValueError, TypeError) as exc:
+                raise ValueError(f"{self.legacy_file}: not a readable private key ({exc}); "
+                                 "move it away to make a new tool key") from None
             if not isinstance(key, rsa.RSAPrivateKey):
-                raise ValueError(f"{self.legacy_file}: not an RSA private key")
+                raise ValueError(f"{self.legacy_file}: not an RSA private key; move it away to make a new tool key")
             origin = f"imported from {self.legacy_file}"
         else:
             key = rsa.generate_private_key(public_exponent=65537, key_size=2048)

@@ -234,3 +234,15 @@ def test_two_dashboards_on_one_database_serve_one_jwks_the_old_key_file_s(make_a
     assert [k["kid"] for k in served[1].json["keys"]] == [kid]
     assert jwt.PyJWKSet.from_dict(served[1].json)[kid].key.public_numbers() == old.public_key().public_numbers()
     assert not (tmp_path / "b" / "package-data" / "lti" / keys.KEY_FILE).exists()
+
+
+def test_a_broken_old_key_file_is_named_and_no_key_is_made_in_its_place(tmp_path):
+    [db] = _handles(f"sqlite:///{tmp_path / 'd.db'}", 1)
+    broken = tmp_path / keys.KEY_FILE
+    broken.write_text("-----BEGIN PRIVATE KEY-----\nnot a key\n-----END PRIVATE KEY-----\n")
+    with pytest.raises(ValueError, match="tool-key.pem: not a readable private key"):
+        keys.ToolKey(lti_store.Store(db), legacy_file=broken).jwks()
+    assert _rows(db) == []  # the platforms' kid is not silently replaced
+    broken.unlink()  # moved away, as the message says: a new key
+    assert keys.ToolKey(lti_store.Store(db), legacy_file=broken).kid == _rows(db)[0][0]
+    db.dispose()
