@@ -40,13 +40,15 @@ def extra_arenas(pid: int) -> int:
 
 
 def busy_threads(server, n: int) -> list[socket.socket]:
-    """``n`` connections whose request head is still coming: each holds a worker thread, which
-    has read (and allocated for) its first bytes."""
+    """``n`` requests whose body is still coming: each holds a worker thread, which has read
+    (and allocated for) its head and the first part of its body. (A head still coming holds no
+    thread: dashboard/gunicorn_worker.py.)"""
     host, port = server.url[7:].split(":")
     socks = []
     for _ in range(n):
         s = socket.create_connection((host, int(port)), timeout=10)
-        s.sendall(b"GET /login HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Part: " + b"a" * 3000)
+        s.sendall(b"POST /login HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/x-www-form-urlencoded\r\n"
+                  b"Content-Length: 6000\r\nX-Part: " + b"a" * 3000 + b"\r\n\r\nusername=" + b"b" * 2000)
         socks.append(s)
     return socks
 
@@ -64,9 +66,9 @@ def arenas_with_busy_threads(server) -> int:
         assert wait_for(lambda: worker.num_threads() > THREADS, timeout=30), worker.num_threads()
         time.sleep(0.5)  # every thread has read its bytes
         arenas = extra_arenas(worker.pid)
-        for s in socks:  # the heads end: each is answered and the thread is free again
-            s.sendall(b"\r\n\r\n")
-            assert s.recv(12).startswith(b"HTTP/1.1 200")
+        for s in socks:  # the bodies end: each is answered and the thread is free again
+            s.sendall(b"c" * (6000 - len(b"username=") - 2000))
+            assert s.recv(12).startswith(b"HTTP/1.1 ")
         return arenas
     finally:
         for s in socks:
