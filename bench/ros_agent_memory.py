@@ -199,10 +199,8 @@ def split(pid: int) -> dict[str, float]:
                                      and maps[i + 1]["perm"].startswith("---")
                                      and maps[i + 1]["end"] - m["start"] == 64 << 20)):
             kind = "malloc thread arenas (64 MiB reservations)"
-        elif size == 1 << 20 and "rw" in m["perm"]:
-            kind = "1 MiB anonymous blocks (Python object arenas)"
-        else:
-            kind = "other anonymous (mmap'd malloc blocks, C++ and numpy allocations)"
+        else:  # Python's 1 MiB object arenas merge with neighbouring mappings: not told apart
+            kind = "other anonymous (Python object arenas, mmap'd malloc blocks)"
         kinds[kind] += m["Rss"]
     return {k: round(v / MIB, 1) for k, v in sorted(kinds.items(), key=lambda kv: -kv[1])}
 
@@ -287,7 +285,7 @@ def report(results: list[dict]) -> None:
                                 "rss_mib": r["rss_mib"], "pss_mib": r["pss_mib"]}]:
             print(f"| {s['step']} | {s['rss_mib']} | +{s['rss_mib'] - last:.1f} | {s['pss_mib']} |")
             last = s["rss_mib"]
-        print(f"\n{r['label']}: RSS of the idle agent by kind (MiB)\n\n| kind | RSS |\n|---|---|")
+        print(f"\n{r['label']}: RSS by kind at the end (MiB)\n\n| kind | RSS |\n|---|---|")
         for kind, mib in r["split"].items():
             if mib >= 0.1:
                 print(f"| {kind} | {mib} |")
