@@ -57,6 +57,29 @@ def test_the_backend_gets_every_type_support_without_the_code_generator():
     assert seen["loaded"] == []
 
 
+def test_a_duckietown_msgs_build_runs_as_a_subprocess_and_its_failure_is_reported(tmp_path):
+    """The agent's process cannot run the generators: a build due on start goes to
+    `python -m robot_agent.ros_types.build` (here an interpreter that fails as a missing
+    compiler would), and what it said comes back in the error."""
+    builder = tmp_path / "python"
+    builder.write_text(f'#!/bin/sh\necho "$@" > {tmp_path / "argv"}\necho "cc: not found" >&2\nexit 1\n')
+    builder.chmod(0o755)
+    seen = last_json(python(f"""
+        import json, sys
+        from robot_agent.backends import ros
+        from robot_agent.ros_types import build
+        build.is_current = lambda package, install: False  # as after a definition changed
+        sys.executable = {str(builder)!r}
+        try:
+            ros._ensure_duckietown_types()
+            print(json.dumps(None))
+        except ImportError as exc:
+            print(json.dumps(str(exc)))
+        """))
+    assert seen and "cc: not found" in seen and "python -m robot_agent.ros_types.build" in seen
+    assert (tmp_path / "argv").read_text().split() == ["-m", "robot_agent.ros_types.build"]
+
+
 def test_type_support_still_works_where_the_generator_is_imported():
     """The control: without the agent's setting, the same import loads the generator (so the
     test above measures something)."""
