@@ -116,14 +116,14 @@ def _server_options(command):
         "threads": "Requests served at once, WebSockets and camera viewers included",
         "timeout": "Seconds before a stuck worker is restarted",
         "graceful-timeout": "Seconds requests in flight get after SIGTERM",
-        "keepalive": "Seconds an idle HTTP connection is kept open",
+        "keepalive": "Seconds an idle HTTP connection is kept open, and the longest pause within a request head",
         "limit-request-line": "Longest request line in bytes (longer: 414)",
         "limit-request-fields": "Most header fields per request (more: 431)",
         "limit-request-field-size": "Longest header field in bytes (longer: 431)",
     }
     for name, text in reversed(helps.items()):
         field = name.replace("-", "_")
-        command = click.option(f"--{name}", field, type=click.IntRange(min=0 if field == "keepalive" else 1),
+        command = click.option(f"--{name}", field, type=click.IntRange(min=1),
                                default=getattr(ServerSettings, field), show_default=True,
                                envvar=f"DASHBOARD_SERVER_{field.upper()}", help=text)(command)
     return command

@@ -3,8 +3,9 @@
 The production server is gunicorn with its threaded worker (gthread): one worker process,
 because Socket.IO sessions, robot links and camera fan-outs live in one process, and many
 threads, because every WebSocket, MJPEG viewer and long-poll holds one for as long as it lasts
-(a thread is started only when all others are busy, so the limit costs nothing while idle).
-The app is built in the worker, and nothing of it runs in the master, which only restarts the
+(a thread is started only when all others are busy, so the limit costs nothing while idle);
+a connection gets a thread only once its request head has arrived whole, so slow clients hold
+none (``dashboard/gunicorn_worker.py``). The app is built in the worker, and nothing of it runs in the master, which only restarts the
 worker if it dies: ``serve`` hands the validated configuration to a fresh interpreter that
 runs gunicorn's arbiter alone (``dashboard/server_master.py``, by exec: same process, same PID),
 so the master does not keep the command line's click, pydantic and pydantic-settings (about
@@ -78,9 +79,10 @@ def tune_malloc() -> dict[str, bool]:
 def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
     """At most ``arenas`` glibc malloc arenas in this process, from now on (mallopt M_ARENA_MAX,
     as the MALLOC_ARENA_MAX variable does at a process's start); before its threads start.
-    Nothing if MALLOC_ARENA_MAX is set (the operator's choice, read by glibc at start) or the C
-    library is not glibc (musl has no arenas). True if the limit was set here."""
-    if "MALLOC_ARENA_MAX" in os.environ or not _is_glibc():
+    Nothing if the operator chose a limit (MALLOC_ARENA_MAX, or GLIBC_TUNABLES; read by glibc at
+    start) or the C library is not glibc (musl has no arenas). True if the limit was set here."""
+    chosen = "MALLOC_ARENA_MAX" in os.environ or "arena_max" in os.environ.get("GLIBC_TUNABLES", "")
+    if chosen or not _is_glibc():
         return False
     return ctypes.CDLL(None).mallopt(M_ARENA_MAX, arenas) == 1
 

@@ -54,6 +54,11 @@ def test_a_frame_sized_block_gets_its_own_mapping_once_tuned():
     assert probe("default")["mapped"] == 0  # glibc's own threshold (128 KiB at first) keeps them in the heap
 
 
+def test_an_operators_arena_limit_is_left_alone():
+    for env in ({"MALLOC_ARENA_MAX": "4"}, {"GLIBC_TUNABLES": "glibc.malloc.arena_max=4"}):
+        assert probe("tune", **env)["tuned"]["arenas"] is False, env
+
+
 @pytest.mark.parametrize("env", [{"MALLOC_MMAP_THRESHOLD_": "1048576"},
                                  {"GLIBC_TUNABLES": "glibc.malloc.mmap_threshold=1048576"}])
 def test_an_operators_threshold_is_left_alone(env):
