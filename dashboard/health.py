@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import stat
 
@@ -33,4 +34,5 @@ def server_health(realtime_connections: int) -> dict:
         rss = proc.memory_info().rss
         threads = proc.num_threads()
     return {"host": host_health(), "process": {"pid": proc.pid, "rss": rss, "open_sockets": open_sockets(),
-                                               "threads": threads, "realtime_connections": realtime_connections}}
+                                               "threads": threads, "realtime_connections": realtime_connections,
+                                               "gc_frozen": gc.get_freeze_count()}}

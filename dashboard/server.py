@@ -27,6 +27,7 @@ the database is closed last."""
 from __future__ import annotations
 
 import ctypes
+import gc
 import logging
 import os
 import pickle
@@ -74,6 +75,17 @@ M_ARENA_MAX = -8
 def tune_malloc() -> dict[str, bool]:
     """The worker's malloc settings, set as it starts, before its threads: which were set here."""
     return {"arenas": limit_malloc_arenas(), "mmap_threshold": fix_mmap_threshold()}
+
+
+def freeze_start_up_objects() -> int:
+    """Move the objects made at start-up (modules, routes, schemas: most of the process's) out of
+    the cyclic garbage collector's sight, once the worker is ready; its start-up garbage is
+    collected first. A full collection then walks only what was made since: without this, one
+    paused every thread for 50-80 ms about once in 300 drive commands while 50 viewers watched
+    (bench/teleop_latency.py, bench/RESULTS.md). How many objects are frozen."""
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
 
 
 def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
@@ -279,6 +291,7 @@ def _gunicorn_app(options: dict, config_pickle: bytes):
             signal.signal(signal.SIGTERM, on_term)
             signal.siginterrupt(signal.SIGTERM, False)  # as gunicorn has it: requests' system calls go on
             _start_robots(shutdown.st)
+            freeze_start_up_objects()
 
         def _worker_interrupted(self, worker):  # SIGINT/SIGQUIT: gunicorn exits at once after this
             if self.shutdown is not None:

@@ -24,6 +24,16 @@ def test_a_normal_start_is_gunicorn_with_one_worker_and_no_development_server(li
     assert requests.get(server.url + "/login", timeout=5).status_code == 200
 
 
+def test_the_worker_freezes_its_start_up_objects_for_the_garbage_collector(live_server):
+    """So that a full collection does not pause a drive command for tens of ms (bench/RESULTS.md)."""
+    server = live_server()
+    token = viewer_token(server)
+    health = requests.get(server.url + "/api/diagnostics/health", headers={"Authorization": f"Bearer {token}"},
+                          timeout=10)
+    assert health.status_code == 200, health.text
+    assert health.json()["dashboard"]["process"]["gc_frozen"] > 10_000  # the app's modules, routes and schemas
+
+
 def test_dev_is_werkzeug_and_says_it_is_for_development(live_server):
     server = live_server("--dev")
     log = "\n".join(server.lines)
