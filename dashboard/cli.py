@@ -121,9 +121,11 @@ def _server_options(command):
         "limit-request-fields": "Most header fields per request (more: 431)",
         "limit-request-field-size": "Longest header field in bytes (longer: 431)",
     }
+    # gunicorn caps these two silently (its parser's MAX_REQUEST_LINE and MAX_HEADERS): refused instead
+    highest = {"limit_request_line": 8190, "limit_request_fields": 32768}
     for name, text in reversed(helps.items()):
         field = name.replace("-", "_")
-        command = click.option(f"--{name}", field, type=click.IntRange(min=1),
+        command = click.option(f"--{name}", field, type=click.IntRange(min=1, max=highest.get(field)),
                                default=getattr(ServerSettings, field), show_default=True,
                                envvar=f"DASHBOARD_SERVER_{field.upper()}", help=text)(command)
     return command

@@ -90,3 +90,12 @@ def test_gunicorn_trusts_no_forwarded_header_itself(live_server):
     cookies = page.headers.get("Set-Cookie", "")
     assert cookies and "secure" not in cookies.lower(), cookies
     assert "Strict-Transport-Security" not in page.headers
+
+
+def test_server_settings_out_of_range_are_refused_before_anything_starts(tmp_path):
+    from helpers import cli
+
+    for option, value in (("--keepalive", "0"), ("--limit-request-line", "9000"), ("--limit-request-fields", "40000")):
+        result = cli("serve", option, value, data_dir=tmp_path)
+        assert result.returncode == 2 and f"Invalid value for '{option}'" in result.stderr, (option, result.stderr)
+        assert not any(tmp_path.iterdir())  # nothing created
