@@ -175,10 +175,10 @@ def test_frozen_camera_holds_motion(stack, new_page):
 
 
 def dashboard_processes(stack) -> list[psutil.Process]:
-    """The `dashboard serve` processes that scripts/run-dev.sh started (gunicorn's master and its
-    worker, which answers; not the agent)."""
+    """The `dashboard serve` processes that scripts/run-dev.sh started: gunicorn's master (the
+    command exec'd as dashboard/server_master.py) and its worker, which answers; not the agent."""
     children = psutil.Process(stack.proc.pid).children(recursive=True)
-    return [p for p in children if "serve" in p.cmdline()]
+    return [p for p in children if any(part == "serve" or part.endswith("server_master.py") for part in p.cmdline())]
 
 
 def test_a_slow_moment_holds_motion_and_the_page_drives_again_by_itself(stack, new_page):
