@@ -29,6 +29,7 @@ from gunicorn.workers.gthread import ThreadWorker
 log = logging.getLogger("dashboard")
 
 HEAD_TIMEOUT_S = 10.0  # a request head (line and header fields) must arrive whole within this
+FIRST_BYTES_WAIT_S = 5.0  # as gthread's own wait for a new connection's first bytes
 HEAD_END = b"\r\n\r\n"
 READ_SIZE = 64 * 1024
 # past this many bytes without the end of a head, gunicorn's parser takes over: it answers 414
@@ -59,6 +60,11 @@ class HeadFirstThreadWorker(ThreadWorker):
     def handle(self, conn):
         if self.cfg.is_ssl:  # TLS ends in front of the dashboard (docs/deploy.md): gunicorn reads those heads
             return super().handle(conn)
+        if not conn.initialized:
+            # a new connection's first bytes get gthread's own wait, in this thread, as before (a
+            # browser's connection opened ahead of its request must not be closed after 5 s of
+            # silence: it then sends a form's POST on it, and does not retry a POST)
+            conn.wait_for_data(FIRST_BYTES_WAIT_S)
         conn.init()  # the parser (nothing is read: no TLS, no HTTP/2 prior knowledge)
         with self._heads_lock:
             head = self._heads.get(conn)
