@@ -16,6 +16,7 @@ from dashboard.config import load_config
 from dashboard.state import EXTENSION
 
 from helpers import HELLO, PASSWORD, ROLES, csrf_from, login
+from services import Postgres, missing_binaries
 
 
 PR_SET_CHILD_SUBREAPER = 36
@@ -228,3 +229,22 @@ def new_page(browser):
     for ctx in contexts:
         ctx.close()
 
+
+# -- a real PostgreSQL per test module, and a new empty database of each kind per test ----------
+
+@pytest.fixture(scope="module")
+def postgres():
+    missing = missing_binaries()
+    if missing:
+        pytest.fail(f"missing {', '.join(missing)}: run `make test` (it installs Debian's postgresql as root)")
+    server = Postgres()
+    yield server
+    server.stop()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def url(request, tmp_path):
+    """A new, empty database of each kind."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'd.db'}"
+    return request.getfixturevalue("postgres").new_database()

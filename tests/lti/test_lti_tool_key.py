@@ -36,25 +36,8 @@ def _load(path, name: str):
 
 keys = _load(LTI / "keys.py", "lti_keys_shared")
 lti_store = _load(LTI / "store.py", "lti_store_shared")
-services = _load(ROOT / "tests" / "scaleout" / "services.py", "scaleout_services")  # the real PostgreSQL
 
 
-@pytest.fixture(scope="module")
-def postgres():
-    missing = services.missing_binaries()
-    if missing:
-        pytest.fail(f"missing {', '.join(missing)}: run `make test` (it installs Debian's postgresql as root)")
-    server = services.Postgres()
-    yield server
-    server.stop()
-
-
-@pytest.fixture(params=["sqlite", "postgresql"])
-def url(request, tmp_path):
-    """A new, empty database of each kind."""
-    if request.param == "sqlite":
-        return f"sqlite:///{tmp_path / 'd.db'}"
-    return request.getfixturevalue("postgres").new_database()
 
 
 def _handles(url: str, n: int) -> list[Database]:

@@ -75,21 +75,3 @@ def cluster(tmp_path_factory):
             thing.stop()
 
 
-# -- one database server per test module, and a new empty database of each kind per test ------
-
-@pytest.fixture(scope="module")
-def postgres():
-    missing = missing_binaries()
-    if missing:
-        pytest.fail(f"missing {', '.join(missing)}: run `make test` (it installs Debian's postgresql as root)")
-    server = Postgres()
-    yield server
-    server.stop()
-
-
-@pytest.fixture(params=["sqlite", "postgresql"])
-def url(request, tmp_path):
-    """A new, empty database of each kind."""
-    if request.param == "sqlite":
-        return f"sqlite:///{tmp_path / 'd.db'}"
-    return request.getfixturevalue("postgres").new_database()
