@@ -8,11 +8,14 @@ has a kind ``t``; the models below define every kind. Decoding never raises anyt
 from __future__ import annotations
 
 import math
+import re
 import struct
-from typing import Annotated, Any, Literal, Union
+import sys
+from typing import Annotated, Any, Literal
 
 import cbor2
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+import msgspec
+from msgspec import Meta, Struct, field
 
 VERSION = 1
 MAX_FRAME = 4 * 1024 * 1024  # a 640x480 JPEG is ~30 KB; this bounds memory per message
@@ -25,79 +28,76 @@ class ProtocolError(Exception):
         self.code, self.message, self.fatal = code, message, fatal
 
 
-class _Msg(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+class _Msg(Struct, tag_field="t", forbid_unknown_fields=True):
+    """A message; its kind ``t`` is the struct's tag. Structs do not check their fields when
+    built: ``encode`` does (strictly, as ``decode_body``), so a bad message is never sent."""
+
+    @property
+    def t(self) -> str:
+        return self.__struct_config__.tag
 
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Name = Annotated[str, Field(max_length=200)]
+# NaN fails every comparison and the infinities lie beyond the largest float: bounds refuse all three
+_LARGEST = sys.float_info.max
+Finite = Annotated[float, Meta(ge=-_LARGEST, le=_LARGEST)]
+Name = Annotated[str, Meta(max_length=200)]
 
 
-class Hello(_Msg):
-    t: Literal["hello"] = "hello"
+class Hello(_Msg, tag="hello"):
     version: int
-    token: Annotated[str, Field(max_length=512)]
+    token: Annotated[str, Meta(max_length=512)]
     client: Name = ""
 
 
-class Welcome(_Msg):
-    t: Literal["welcome"] = "welcome"
-    version: int = VERSION
+class Welcome(_Msg, tag="welcome"):
     robot: dict[str, Any]
+    version: int = VERSION
 
 
-class Ping(_Msg):
-    t: Literal["ping"] = "ping"
+class Ping(_Msg, tag="ping"):
     id: int
     sent: Finite
 
 
-class Pong(_Msg):
-    t: Literal["pong"] = "pong"
+class Pong(_Msg, tag="pong"):
     id: int
     sent: Finite
     agent_time: Finite
 
 
-class Call(_Msg):
-    t: Literal["call"] = "call"
+class Call(_Msg, tag="call"):
     id: int
     method: Name
-    params: dict[str, Any] = Field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict)
 
 
-class Reply(_Msg):
-    t: Literal["reply"] = "reply"
+class Reply(_Msg, tag="reply"):
     id: int
     result: Any = None
     error: dict[str, Any] | None = None
 
 
-class Subscribe(_Msg):
+class Subscribe(_Msg, tag="sub"):
     """``window`` > 0: at most that many frames of this stream are in flight until the client
     acknowledges them (``ack``), so a slow client always gets the newest frame next."""
 
-    t: Literal["sub"] = "sub"
     stream: Name
-    window: Annotated[int, Field(ge=0, le=100)] = 0
+    window: Annotated[int, Meta(ge=0, le=100)] = 0
 
 
-class Ack(_Msg):
-    t: Literal["ack"] = "ack"
+class Ack(_Msg, tag="ack"):
     stream: Name
     seq: int
 
 
-class Unsubscribe(_Msg):
-    t: Literal["unsub"] = "unsub"
+class Unsubscribe(_Msg, tag="unsub"):
     stream: Name
 
 
-class Data(_Msg):
+class Data(_Msg, tag="data"):
     """One value of a stream: a camera frame (``format`` "jpeg", ``payload`` the original bytes)
     or telemetry (``format`` "map", ``payload`` a map)."""
 
-    t: Literal["data"] = "data"
     stream: Name
     seq: int
     stamp: Finite  # capture time (agent clock, UNIX seconds)
@@ -106,20 +106,18 @@ class Data(_Msg):
     payload: bytes | dict[str, Any]
 
 
-class Drive(_Msg):
+class Drive(_Msg, tag="drive", omit_defaults=True):  # omit_defaults: no ``sent`` when it is None
     """Velocity command: ``v`` forward m/s, ``omega`` rad/s (counter-clockwise)."""
 
-    t: Literal["drive"] = "drive"
     seq: int
     v: Finite
     omega: Finite
     # When the client sent it, on the agent's clock (UNIX s; the client's clock plus its estimate
     # of the offset, from pings). A moving command older than the agent's deadman is not applied.
-    sent: Finite | None = Field(None, exclude_if=lambda value: value is None)
+    sent: Finite | None = None
 
 
-class DriveAck(_Msg):
-    t: Literal["drive_ack"] = "drive_ack"
+class DriveAck(_Msg, tag="drive_ack"):
     seq: int
     v: Finite  # what was applied after validation, clamping and limits
     omega: Finite
@@ -127,47 +125,62 @@ class DriveAck(_Msg):
     held: str | None = None  # why the command was not applied (e-stop, another driver, ...)
 
 
-class EStop(_Msg):
-    t: Literal["estop"] = "estop"
-    reason: Annotated[str, Field(max_length=200)] = ""
+class EStop(_Msg, tag="estop"):
+    reason: Annotated[str, Meta(max_length=200)] = ""
 
 
-class ClearEStop(_Msg):
-    t: Literal["clear_estop"] = "clear_estop"
+class ClearEStop(_Msg, tag="clear_estop"):
+    pass
 
 
-class Event(_Msg):
-    t: Literal["event"] = "event"
+class Event(_Msg, tag="event"):
     name: Name
     at: Finite
-    data: dict[str, Any] = Field(default_factory=dict)
+    data: dict[str, Any] = field(default_factory=dict)
 
 
-class Error(_Msg):
-    t: Literal["error"] = "error"
+class Error(_Msg, tag="error"):
     code: Name
-    message: Annotated[str, Field(max_length=2000)]
+    message: Annotated[str, Meta(max_length=2000)]
     ref: int | None = None
 
 
-Message = Annotated[
-    Union[Hello, Welcome, Ping, Pong, Call, Reply, Subscribe, Ack, Unsubscribe, Data, Drive, DriveAck,
-          EStop, ClearEStop, Event, Error],
-    Field(discriminator="t"),
-]
-_adapter: TypeAdapter = TypeAdapter(Message)
-KINDS = {m.model_fields["t"].default for m in Message.__origin__.__args__}
+Message = (Hello | Welcome | Ping | Pong | Call | Reply | Subscribe | Ack | Unsubscribe | Data | Drive | DriveAck
+           | EStop | ClearEStop | Event | Error)
+KINDS = {m.__struct_config__.tag for m in Message.__args__}
+# Strict: no int for text, no bool for a number, no float for an int. CBOR has byte strings, so
+# a bytes field takes only those (not base64 text, which convert would otherwise decode).
+_STRICT = {"strict": True, "builtin_types": (bytes,)}
+_OMITTED: dict[type, tuple[tuple[str, Any], ...]] = {}  # struct type -> (field, default) left out when equal
 
 
-def encode(msg: BaseModel) -> bytes:
-    """One frame: length + canonical CBOR (canonical so that golden vectors are stable)."""
-    body = cbor2.dumps(msg.model_dump(), canonical=True)
+def to_fields(msg: _Msg) -> dict[str, Any]:
+    """The map a message is sent as: its kind ``t`` and its fields (``Drive.sent`` only when set)."""
+    fields = msgspec.structs.asdict(msg)
+    cls = type(msg)
+    if cls.__struct_config__.omit_defaults:
+        if cls not in _OMITTED:
+            _OMITTED[cls] = tuple((f.name, f.default) for f in msgspec.structs.fields(cls)
+                                  if f.default is not msgspec.NODEFAULT)
+        for name, default in _OMITTED[cls]:
+            if fields[name] == default:
+                del fields[name]
+    fields["t"] = cls.__struct_config__.tag
+    return fields
+
+
+def encode(msg: _Msg) -> bytes:
+    """One frame: length + canonical CBOR (canonical so that golden vectors are stable). The
+    message is checked as its receiver will check it (``ProtocolError`` "invalid" if it is not
+    valid) and sent as checked (an int given for a float field goes as a float)."""
+    checked = _convert(to_fields(msg), type(msg), msg.t)
+    body = cbor2.dumps(to_fields(checked), canonical=True)
     if len(body) > MAX_FRAME:
         raise ProtocolError("too_large", f"message of {len(body)} bytes exceeds {MAX_FRAME}")
     return HEADER.pack(len(body)) + body
 
 
-def decode_body(body: bytes) -> BaseModel:
+def decode_body(body: bytes) -> _Msg:
     try:
         obj = cbor2.loads(body)
     except Exception as exc:  # cbor2 raises several types on malformed input
@@ -179,14 +192,31 @@ def decode_body(body: bytes) -> BaseModel:
         raise ProtocolError("malformed", "a message needs a text field 't' (its kind)")
     if kind not in KINDS:
         raise ProtocolError("unknown_kind", f"unknown message kind {kind[:40]!r}")
+    return _convert(obj, Message, kind)
+
+
+def _convert(obj: dict, into: Any, kind: str) -> _Msg:
     try:
-        return _adapter.validate_python(obj)
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        where = ".".join(str(p) for p in first["loc"][1:]) or "message"
-        raise ProtocolError("invalid", f"{kind}: {where}: {first['msg']}") from None
+        return msgspec.convert(obj, into, **_STRICT)
+    except msgspec.ValidationError as exc:
+        where, msg = _explain(str(exc))
+        raise ProtocolError("invalid", f"{kind}: {where}: {msg}") from None
     except (TypeError, ValueError, RecursionError) as exc:
         raise ProtocolError("invalid", f"{kind}: {type(exc).__name__}") from None
+
+
+def _explain(text: str) -> tuple[str, str]:
+    """(where, what) of a msgspec validation error, "Expected `int`, got `str` - at `$.id`"."""
+    msg, _, at = text.partition(" - at `")
+    key = at.startswith("key` in `")  # a map's key, not its value, is wrong
+    where = at.removeprefix("key` in `").rstrip("`").removeprefix("$").removeprefix(".") or "message"
+    if repr(_LARGEST) in msg:  # the bounds of Finite
+        msg = "Expected a finite number"
+    named = re.fullmatch(r"Object (missing required|contains unknown) field `(.*)`", msg)
+    if named:  # name the field itself, as for a wrong value
+        where = f"{where}.{named[2]}" if where != "message" else named[2]
+        msg = "required field missing" if named[1] == "missing required" else "unknown field"
+    return where, f"{msg} (a key)" if key else msg
 
 
 class FrameReader:
