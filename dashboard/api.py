@@ -9,6 +9,7 @@ from robot_link.ratelimit import TokenBucket
 
 from . import __version__, admin
 from .auth.permissions import AccessDenied, check, public, require, require_dynamic
+from .children import start_child
 from .cms.hookspecs import hookimpl
 from .cms.package import Package, PackageError
 from .core_settings import CoreSettings
@@ -198,7 +199,7 @@ __all__ = [
     "attach_robot", "check", "client_socket", "cross_site_form", "current_principal", "detach_robot",
     "direct_channel", "external_account", "external_robot_scope", "external_credential", "external_url", "hookimpl", "not_found", "public",
     "realtime_connections", "require", "require_dynamic", "same_origin_only", "served_directly", "server_health",
-    "socket_error", "socket_principal", "still_valid", "support_snapshot", "maps",
+    "socket_error", "socket_principal", "start_child", "still_valid", "support_snapshot", "maps",
 ]
 
 

@@ -1,91 +1,10 @@
-"""Starting the Autolab's long-lived child processes (process agents, the rerun viewer) so that
-they end with the dashboard, even when it is killed with SIGKILL: a lost agent must not keep
-its robot's pipes, nor a viewer its port.
-
-The kernel's parent-death signal (PR_SET_PDEATHSIG) does it. It is set in the child by
-util-linux's ``setpriv --pdeathsig KILL``, which then execs the command (same pid, so stopping
-the child's process group works as before), not by a ``preexec_fn``: Python runs that between
-fork and exec, which is not safe in a process with threads (the child can deadlock on a lock
-another thread held at the fork). The signal fires when the *thread* that forked the child
-ends, not the process: a child started from a request or job thread would be killed when that
-thread is done. So every child here is forked by one thread that lives as long as the process.
-An orderly stop still ends each child itself (the package's dashboard_shutdown)."""
+"""The Autolab's long-lived children (process agents, the rerun viewer) start through the
+dashboard's one child starter (``dashboard.api.start_child``, dashboard/children.py): they end
+with the dashboard, even when it is killed with SIGKILL, and not with the job or request thread
+that started them, so a lost agent keeps neither its robot's pipes nor a viewer its port."""
 
 from __future__ import annotations
 
-import logging
-import os
-import queue
-import shutil
-import subprocess
-import threading
-from concurrent.futures import Future
-from pathlib import Path
+from dashboard.api import start_child as start
 
-log = logging.getLogger("dashboard.pkg.autolab")
-SETPRIV = shutil.which("setpriv")  # util-linux, an Essential package on Debian
-
-
-def die_with_dashboard(argv: list[str]) -> list[str]:
-    """``argv`` behind setpriv, which gives it SIGKILL when its parent (the forking thread) ends."""
-    if SETPRIV is None:
-        log.warning("setpriv (util-linux) is missing: a child started now outlives the dashboard if it is killed")
-        return list(argv)
-    return [SETPRIV, "--pdeathsig", "KILL", "--", *argv]
-
-
-def check_program(program: str, cwd: Path | str | None, env: dict[str, str] | None) -> None:
-    """Raise FileNotFoundError or PermissionError as Popen would for ``program`` itself (behind
-    setpriv, a missing program would only be setpriv's exit code 127)."""
-    if "/" in program:
-        path = Path(cwd or ".", program)
-        if not path.exists():
-            raise FileNotFoundError(2, "No such file or directory", program)
-        if path.is_dir() or not os.access(path, os.X_OK):
-            raise PermissionError(13, "Permission denied", program)
-        return
-    search = (env if env is not None else os.environ).get("PATH", os.defpath)
-    if shutil.which(program, path=search) is None:
-        raise FileNotFoundError(2, "No such file or directory", program)
-
-
-class _Forker:
-    """One daemon thread, started on first use, that runs every Popen of this module."""
-
-    def __init__(self):
-        self._reset()
-        os.register_at_fork(after_in_child=self._reset)  # a forked worker has no such thread
-
-    def _reset(self) -> None:
-        self._lock = threading.Lock()
-        self._requests: queue.SimpleQueue = queue.SimpleQueue()
-        self._thread: threading.Thread | None = None
-
-    def popen(self, argv: list[str], kwargs: dict) -> subprocess.Popen:
-        with self._lock:
-            if self._thread is None or not self._thread.is_alive():
-                self._thread = threading.Thread(target=self._serve, daemon=True, name="autolab child forker")
-                self._thread.start()
-            requests = self._requests
-        done: Future = Future()
-        requests.put((argv, kwargs, done))
-        return done.result()
-
-    def _serve(self) -> None:
-        requests = self._requests
-        while True:
-            argv, kwargs, done = requests.get()
-            try:
-                done.set_result(subprocess.Popen(argv, **kwargs))
-            except BaseException as exc:  # handed to the caller, as its own Popen would raise it
-                done.set_exception(exc)
-
-
-_forker = _Forker()
-
-
-def start(argv: list[str], **popen_kwargs) -> subprocess.Popen:
-    """``subprocess.Popen(argv, **popen_kwargs)`` for a child that dies with the dashboard and
-    only with it; raises what Popen raises, FileNotFoundError for a missing program too."""
-    check_program(argv[0], popen_kwargs.get("cwd"), popen_kwargs.get("env"))
-    return _forker.popen(die_with_dashboard(argv), popen_kwargs)
+__all__ = ["start"]

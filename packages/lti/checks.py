@@ -7,6 +7,8 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
+from dashboard.api import start_child
+
 from .exercises import Exercise
 
 OUTPUT_LIMIT = 4000
@@ -31,18 +33,22 @@ def run(exercise: Exercise, folder: Path) -> CheckResult:
     if check is None:
         raise ValueError(f"exercise {exercise.id!r} has no check")
     folder.mkdir(parents=True, exist_ok=True)
-    try:
-        done = subprocess.run(check.command, cwd=folder, capture_output=True, text=True, timeout=check.timeout_s,
-                              stdin=subprocess.DEVNULL, env=check_environment(folder))
-    except subprocess.TimeoutExpired:
-        return CheckResult(False, 0.0, grading.maximum, f"the check took longer than {check.timeout_s:g} s")
+    try:  # learner-written code: it ends with the dashboard too (start_child), never left unwatched
+        proc = start_child(check.command, cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           stdin=subprocess.DEVNULL, env=check_environment(folder))
     except OSError as exc:
         return CheckResult(False, 0.0, grading.maximum, f"the check could not start: {exc}")
-    output = (done.stdout + done.stderr)[-OUTPUT_LIMIT:]
-    passed = done.returncode == 0
+    try:
+        stdout, stderr = proc.communicate(timeout=check.timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        return CheckResult(False, 0.0, grading.maximum, f"the check took longer than {check.timeout_s:g} s")
+    output = (stdout + stderr)[-OUTPUT_LIMIT:]
+    passed = proc.returncode == 0
     if grading.kind == "pass_fail":
         return CheckResult(passed, grading.maximum if passed else 0.0, grading.maximum, output)
-    lines = done.stdout.strip().splitlines()
+    lines = stdout.strip().splitlines()
     try:
         score = float(lines[-1]) if lines else 0.0
     except ValueError:

@@ -7,9 +7,10 @@ to it (views.py), so no other learner sees or drives it.
 Bounded: at most ``learner_robots_max`` run at once (a launch beyond is told to come back later);
 one stops after ``learner_robot_idle_s`` without an exercise page of its learner open (the page
 says so while open: ``seen``); all stop with the dashboard (the shutdown hook), and a dashboard
-that died without stopping them ends them at its next start (``sweep``). They live in the
-dashboard process that started them: a scaled-out dashboard gives per-learner exercises to one
-process (docs/courses.md)."""
+that died without stopping them ends them at its next start (``sweep``); and each dies with its
+dashboard process, even one killed with SIGKILL (``dashboard.api.start_child``: a practice robot
+left running may keep driving). They live in the dashboard process that started them: a
+scaled-out dashboard gives per-learner exercises to one process (docs/courses.md)."""
 
 from __future__ import annotations
 
@@ -28,6 +29,8 @@ from pathlib import Path
 from typing import Callable
 
 import psutil
+
+from dashboard.api import start_child
 
 from .settings import Settings
 
@@ -148,11 +151,12 @@ class LearnerRobots:
             fh.write(token + "\n")
         try:
             with open(log_file, "wb") as out:
-                proc = subprocess.Popen(
+                proc = start_child(
                     [program, "--backend", "sim", "--robot", name, "--listen", f"unix:{sock}",
                      "--token-file", str(token_file), "--fps", f"{s.learner_robot_fps:g}", "--log-level", "warning"],
                     stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                    start_new_session=True)  # its own process group: ended as one, never by a signal to ours
+                    start_new_session=True)  # its own process group: ended as one, never by a signal to ours;
+                # and it dies with this dashboard process, even one killed with SIGKILL
         except OSError as exc:
             token_file.unlink(missing_ok=True)
             raise StartFailed(f"robot-agent could not start: {exc}") from exc

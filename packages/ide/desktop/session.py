@@ -5,7 +5,12 @@ What is not installed is said on stderr (the service's log) with what to install
 starts: a desktop with no terminal is still a desktop.
 
 ``session.py --tools terminal,file-manager`` or ``--tools-file FILE`` (one name per line; a
-course exercise writes the tools it names into the learner's folder)."""
+course exercise writes the tools it names into the learner's folder).
+
+The dashboard starts this script so that it dies with the dashboard (its parent-death signal,
+dashboard/children.py); a signal of that kind reaches this process only, so it starts the window
+manager and the tools the same way: they die with it, even when it is killed with SIGKILL. This
+script is single-threaded, so its main thread (the forking one) lives as long as it does."""
 
 from __future__ import annotations
 
@@ -32,6 +37,15 @@ TOOL_ARGS = {"pcmanfm": ["--no-desktop"]}
 def say(message: str) -> None:
     sys.stderr.write(f"desktop-session: {message}\n")
     sys.stderr.flush()
+
+
+def die_with_me(argv: list[str]) -> list[str]:
+    """``argv`` behind util-linux's setpriv, which gives it SIGKILL when this process ends."""
+    setpriv = shutil.which("setpriv")
+    if setpriv is None:
+        say("setpriv (util-linux) is missing: the tools outlive this session if it is killed")
+        return argv
+    return [setpriv, "--pdeathsig", "KILL", "--", *argv]
 
 
 def first_installed(candidates: list[str]) -> str | None:
@@ -99,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    manager = subprocess.Popen([wm], stdin=subprocess.DEVNULL)
+    manager = subprocess.Popen(die_with_me([wm]), stdin=subprocess.DEVNULL)
     children.append(manager)
     say(f"window manager: {wm}")
     time.sleep(0.5)  # tools mapped before the manager runs would get no frame
@@ -112,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         if program is None:
             say(f"{name} is not installed ({', '.join(candidates)}): {hint}")
             continue
-        children.append(subprocess.Popen([program, *TOOL_ARGS.get(Path(program).name, [])], stdin=subprocess.DEVNULL))
+        children.append(subprocess.Popen(die_with_me([program, *TOOL_ARGS.get(Path(program).name, [])]),
+                                         stdin=subprocess.DEVNULL))
         say(f"{name}: {program}")
     manager.wait()
     stop()

@@ -1,5 +1,7 @@
 """Local processes: each in its own session and process group (so children die with it),
-output to a log file, recorded in a state file to find orphans after a dashboard restart."""
+output to a log file, recorded in a state file to find orphans after a dashboard restart.
+Each is started by ``dashboard.api.start_child``: it dies with the dashboard, even when that is
+killed with SIGKILL, and not with the thread that launched it."""
 
 from __future__ import annotations
 
@@ -12,6 +14,8 @@ import time
 from pathlib import Path
 
 import psutil
+
+from dashboard.api import start_child
 
 STOP_GRACE_S = 5.0
 
@@ -55,8 +59,8 @@ class LocalRunner:
         with open(log_path, "ab") as out:
             out.write(f"--- {time.strftime('%H:%M:%S')} starting: {' '.join(argv)}\n".encode())
             out.flush()
-            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                                    cwd=instance.workspace, env={**os.environ, **env}, start_new_session=True)
+            proc = start_child(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                               cwd=instance.workspace, env={**os.environ, **env}, start_new_session=True)
         instance.handle = (instance.handle or []) + [proc]
         self._record(instance, proc.pid)
 
