@@ -139,6 +139,9 @@ def _host_port(config: Config) -> str:
 
 def _build(config: Config):
     """The app, ready to serve: what ``serve`` prints first, then the robot links start."""
+    from .web.socketio_import import import_socketio_server
+
+    import_socketio_server()  # first: without engine.io's client libraries (requests: ~5 MiB)
     from .app import create_app
     from .auth import setup_link
     from .state import EXTENSION

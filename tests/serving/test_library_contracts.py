@@ -248,3 +248,49 @@ def test_gunicorn_gthread_internals_the_head_first_worker_relies_on(tmp_path):
         assert "Traceback" not in log and "Error handling request" not in log, log
     finally:
         stop_group(proc)
+
+
+HIDDEN_CLIENTS = """
+import json, sys, threading
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from dashboard.web.socketio_import import import_socketio_server
+hidden = import_socketio_server()
+import engineio.async_client, engineio.client, flask_socketio
+bound = {"requests": engineio.client.requests, "websocket": engineio.client.websocket,
+         "aiohttp": engineio.async_client.aiohttp}
+loaded = sorted(m for m in ("requests", "urllib3", "charset_normalizer", "websocket", "aiohttp") if sys.modules.get(m))
+
+class Ok(BaseHTTPRequestHandler):
+    def do_GET(self):
+        self.send_response(200); self.send_header("Content-Length", "2"); self.end_headers(); self.wfile.write(b"ok")
+    def log_message(self, *args):
+        pass
+
+http = ThreadingHTTPServer(("127.0.0.1", 0), Ok)
+threading.Thread(target=http.serve_forever, daemon=True).start()
+import docker, requests  # afterwards, as the IDE's Docker runner imports them
+answer = requests.get(f"http://127.0.0.1:{http.server_port}/", timeout=5).text
+http.shutdown()
+print(json.dumps({"hidden": hidden, "unbound": sorted(k for k, v in bound.items() if v is None), "loaded": loaded,
+                  "answer": answer, "docker_client": callable(docker.DockerClient),
+                  "server": type(flask_socketio.SocketIO(async_mode="threading")).__name__}))
+"""
+
+
+def test_socketio_is_imported_without_engineios_client_libraries_which_import_later():
+    """dashboard/web/socketio_import.py: python-engineio's clients import requests,
+    websocket-client and aiohttp in a ``try/except ImportError`` as they load (requests alone is
+    ~5 MiB in a robot's worker). Hidden during that import, they are not loaded, engine.io's
+    client modules still load (bound to None), and afterwards requests works and the Docker SDK
+    imports. Fails if python-engineio imports them unconditionally or elsewhere: check
+    socketio_import.CLIENT_ONLY against the new version, then move the pin."""
+    result = subprocess.run([sys.executable, "-c", HIDDEN_CLIENTS], capture_output=True, text=True, timeout=60,
+                            cwd=ROOT)
+    assert result.returncode == 0, result.stderr
+    got = __import__("json").loads(result.stdout.strip().splitlines()[-1])
+    assert got["hidden"] == ["requests", "websocket", "aiohttp"]  # all installed here (test and bench extras)
+    assert got["unbound"] == ["aiohttp", "requests", "websocket"]
+    assert got["loaded"] == []
+    assert got["answer"] == "ok" and got["docker_client"] and got["server"] == "SocketIO"
+    source = inspect.getsource(engineio.client)
+    assert "try:\n    import requests\nexcept ImportError:" in source  # where the marker is met

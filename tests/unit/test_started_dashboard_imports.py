@@ -143,3 +143,24 @@ def test_gunicorns_master_loads_neither_the_configuration_nor_the_app(tmp_path):
                             capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout.strip().splitlines()[-1]) == ["gunicorn.workers.gthread"]
+
+
+BUILT_BY_THE_SERVER = """
+import json, pickle, sys
+from dashboard import server
+config = pickle.loads(sys.stdin.buffer.read())
+app, st = server._build(config)  # as gunicorn's worker (and --dev) build it
+print(json.dumps(sorted(m for m in sys.argv[1:] if sys.modules.get(m) is not None)))
+"""
+
+
+def test_a_dashboard_built_by_the_server_has_not_loaded_engineios_client_libraries(tmp_path):
+    """dashboard/web/socketio_import.py: requests, urllib3 and charset_normalizer (~5 MiB on a
+    robot, where the Docker SDK installs them), websocket-client and aiohttp are libraries of
+    engine.io's clients only; the server's app has not loaded them (the Docker SDK still can:
+    tests/serving/test_library_contracts.py)."""
+    clients = ["requests", "urllib3", "charset_normalizer", "websocket", "aiohttp"]
+    result = subprocess.run([sys.executable, "-c", BUILT_BY_THE_SERVER, *clients, "engineio", "flask_socketio"],
+                            input=pickle.dumps(load_config(tmp_path)), capture_output=True, timeout=120, cwd=ROOT)
+    assert result.returncode == 0, result.stderr.decode()
+    assert json.loads(result.stdout.decode().strip().splitlines()[-1]) == ["engineio", "flask_socketio"]
