@@ -88,6 +88,18 @@ def freeze_start_up_objects() -> int:
     return gc.get_freeze_count()
 
 
+def freeze_before_fork() -> int:
+    """In gunicorn's master, just before it forks the worker: its objects (gunicorn, the modules
+    the worker needs too) are moved out of the cyclic garbage collector's sight, as Python's
+    ``gc.freeze`` documentation advises before a fork without exec. The worker's collections
+    then leave the headers of what it inherited unwritten, so those pages stay shared with the
+    master instead of being copied into the worker (bench/footprint.py, robot install, smoke:
+    the master's and worker's PSS summed 1.8-2.6 MiB lower, their USS 3-4 MiB). How many are frozen."""
+    gc.collect()  # garbage is freed, not frozen for good
+    gc.freeze()
+    return gc.get_freeze_count()
+
+
 def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
     """At most ``arenas`` glibc malloc arenas in this process, from now on (mallopt M_ARENA_MAX,
     as the MALLOC_ARENA_MAX variable does at a process's start); before its threads start.
@@ -268,6 +280,7 @@ def _gunicorn_app(options: dict, config_pickle: bytes):
             self.cfg.set("post_worker_init", self._worker_ready)
             self.cfg.set("worker_int", self._worker_interrupted)
             self.cfg.set("worker_exit", self._worker_exit)
+            self.cfg.set("pre_fork", self._worker_forking)
 
         def load(self):  # in the worker process
             config = pickle.loads(config_pickle)  # dashboard.config, pydantic: in the worker only
@@ -276,8 +289,13 @@ def _gunicorn_app(options: dict, config_pickle: bytes):
             self.shutdown = _Shutdown(app, st)
             return app
 
+        def _worker_forking(self, arbiter, worker):  # in the master
+            freeze_before_fork()
+
         def _worker_started(self, arbiter, worker):  # in the worker, before the app and its threads
             tune_malloc()
+            worker.log.debug("worker %s: %d objects inherited frozen from the master", worker.pid,
+                             gc.get_freeze_count())
 
         def _worker_ready(self, worker):
             shutdown = self.shutdown
