@@ -1,7 +1,8 @@
 """The shell's robot status bar, pushed when a robot goes online or offline or is attached or
 detached: to every shell of a principal that sees every robot at once (one room, one encoding),
 and to each shell of a principal with a robot scope its own robots only, so that nobody learns
-the names of robots they may not see (a course learner, of other learners' robots)."""
+the names of robots they may not see (a course learner, of other learners' robots). A principal
+without the robot list's permission (``core.view``, as ``GET /api/robots``) gets no push at all."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from flask_socketio import join_room
 
 EXTENSION = "robot_status"
 ROOM = "robots:all"
+PERMISSION = "core.view"  # the robot list's (GET /api/robots): the bar shows the same data
 
 
 class RobotStatusPush:
@@ -32,6 +34,8 @@ class RobotStatusPush:
 
     def joined(self, principal) -> None:
         """A shell connection of ``principal`` (in its connect handler)."""
+        if not principal.can(PERMISSION):
+            return
         scope = getattr(principal, "robots", None)
         if scope is None:
             join_room(ROOM)

@@ -161,15 +161,17 @@ def _each_reaches_only_their_own(world, ann: Launch, ben: Launch) -> None:
                             timeout=10)
         assert drive["error"]["code"] == "not_found"
         assert ben.get(f"/api/teleop/{ben.robot}/state").json()["lease"]["holder"] is None
-        # the status bar's push: a robot that comes or goes is not named to the other learner
+        # the status bar's push: a robot that comes or goes is named to no learner; an exercise's
+        # grant holds no core.view (the robot list's permission), so its shell is told nothing at all
         cleo = Launch(world, "cleo", "shared-drive")  # another learner's launch: no practice robot
         assert cleo.robot == SHARED
-        world.agent.stop()  # the lab robot goes offline: every shell is told, each its own robots
+        world.agent.stop()  # the lab robot goes offline: the shells that may see the robot list are told
         try:
-            assert wait_for(lambda: pushed, 20, 0.2), "no robot push reached the learner's shell"
+            assert wait_for(lambda: cleo.get(f"/api/teleop/{SHARED}/state").json()["online"] is False, 20, 0.2)
+            time.sleep(2)  # the push of that change has reached every shell it was sent to by now
         finally:
             world.agent.start()
-        assert all(names == [ann.robot] for names in pushed), pushed
+        assert pushed == [], pushed
         # its own robot: joined and driven, by one of ann's tabs at a time
         assert teleop.call("join", {"robot": ann.robot}, namespace="/teleop", timeout=10)["ok"]
         assert teleop.call("acquire", {"robot": ann.robot}, namespace="/teleop", timeout=10)["ok"]
