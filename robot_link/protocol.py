@@ -147,7 +147,8 @@ class Error(_Msg, tag="error"):
 
 Message = (Hello | Welcome | Ping | Pong | Call | Reply | Subscribe | Ack | Unsubscribe | Data | Drive | DriveAck
            | EStop | ClearEStop | Event | Error)
-KINDS = {m.__struct_config__.tag for m in Message.__args__}
+_BY_KIND = {m.__struct_config__.tag: m for m in Message.__args__}
+KINDS = set(_BY_KIND)
 # Strict: no int for text, no bool for a number, no float for an int. CBOR has byte strings, so
 # a bytes field takes only those (not base64 text, which convert would otherwise decode).
 _STRICT = {"strict": True, "builtin_types": (bytes,)}
@@ -192,7 +193,7 @@ def decode_body(body: bytes) -> _Msg:
         raise ProtocolError("malformed", "a message needs a text field 't' (its kind)")
     if kind not in KINDS:
         raise ProtocolError("unknown_kind", f"unknown message kind {kind[:40]!r}")
-    return _convert(obj, Message, kind)
+    return _convert(obj, _BY_KIND[kind], kind)  # one struct: msgspec caches its checks (not a union's)
 
 
 def _convert(obj: dict, into: Any, kind: str) -> _Msg:
