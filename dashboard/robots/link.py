@@ -452,7 +452,10 @@ class RobotLink:
         sock = self._sock
         if sock is None or not self.online and not isinstance(msg, Hello):
             raise LinkError(f"robot {self.name} is offline")
-        frame = encode(msg)
+        try:
+            frame = encode(msg)  # checks the message as the agent will: a bad one is never sent
+        except ProtocolError as exc:
+            raise LinkError(f"robot {self.name}: cannot send {msg.t}: {exc.message}") from None
         with self._send_lock:
             try:
                 sock.sendall(frame)

@@ -8,8 +8,7 @@ import cbor2
 import pytest
 from helpers import wait_for
 
-from robot_link.protocol import (Ack, Error, FrameReader, Hello, Ping, Subscribe, Welcome, decode_body,
-                                       encode)
+from robot_link.protocol import Ack, Error, FrameReader, Hello, Ping, Subscribe, Welcome, decode_body, encode
 
 
 class Raw:
@@ -102,6 +101,21 @@ def test_bad_messages_get_errors_and_the_session_goes_on(agent):
     observer = agent.link()
     assert observer.wait_online() and wait_for(lambda: "telemetry" in observer.latest)
     assert velocity(observer) == 0.0  # nothing moved the robot
+
+
+def test_the_dashboard_client_never_sends_a_bad_message(agent):
+    """A value the agent would refuse is refused before it is sent, as a LinkError (what a
+    package expects of a robot), and the link stays up."""
+    from dashboard.robots.link import LinkError
+
+    link = agent.link()
+    assert link.wait_online()
+    with pytest.raises(LinkError, match=r"cannot send call: call: method: "):
+        link.call("m" * 201)
+    with pytest.raises(LinkError, match=r"cannot send drive: drive: v: Expected a finite number"):
+        link.drive(float("inf"), 0.0)
+    assert link.online and link.call("describe")["name"] == "testbot"
+    assert link.wait_ack(link.drive(0.0, 0.0), 5).v == 0.0
 
 
 def test_ping_measures_latency_and_clock_offset(agent):
