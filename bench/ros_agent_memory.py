@@ -57,7 +57,8 @@ def child(args) -> int:
     sys.path.insert(0, args.code)
     from robot_agent import cli
 
-    step("robot_agent.cli and what it imports (asyncio, ssl, robot_link.protocol: pydantic, cbor2)")
+    step("robot_agent.cli and what it imports (asyncio, ssl, robot_link.protocol: msgspec, cbor2; "
+         "pydantic in checkouts before msgspec)")
     argv = ["--backend", "ros", "--robot", "duck", "--ros-profile", args.profile,
             "--listen", f"unix:{args.socket}", "--token-file", args.token_file]
     import robot_agent.agent  # noqa: F401  (make_agent imports it)
@@ -164,6 +165,8 @@ def library_group(path: str) -> str:
         return "numpy (+ OpenBLAS, gfortran)"
     if "/pydantic_core/" in path:
         return "pydantic_core"
+    if "/msgspec/" in path:
+        return "msgspec"
     if "libcrypto" in name or "libssl" in name:
         return "OpenSSL (libcrypto, libssl: asyncio imports ssl)"
     if "libfastrtps" in name or "libfastcdr" in name or "foonathan" in name:
@@ -254,8 +257,8 @@ def run_variant(label: str, env: dict, args, folder: Path, code: str) -> dict:
                 "rss_when_linked_mib": round(at_start, 1), "camera_frames_received": len(frames),
                 "rss_mib": round(statistics.median(rss), 1), "rss_max_mib": round(max(rss), 1),
                 "pss_mib": round(statistics.median(pss), 1), "threads": threads, "split": kinds,
-                "heavy_modules": [m for m in modules if m in ("numpy", "lark", "em", "pydantic", "cbor2", "psutil",
-                                                               "yaml", "statistics")]}
+                "heavy_modules": [m for m in modules if m in ("numpy", "lark", "em", "pydantic", "msgspec", "cbor2",
+                                                               "psutil", "yaml", "statistics")]}
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGTERM)
