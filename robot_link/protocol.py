@@ -207,7 +207,10 @@ def _convert(obj: dict, into: Any, kind: str) -> _Msg:
 
 
 def _explain(text: str) -> tuple[str, str]:
-    """(where, what) of a msgspec validation error, "Expected `int`, got `str` - at `$.id`"."""
+    """(where, what) of a msgspec validation error, "Expected `int`, got `str` - at `$.id`".
+    msgspec gives the path only in its text (pinned to one line in pyproject.toml; if the text
+    changes, the error still says all of it as "message", and tests/unit/test_link_protocol.py
+    fails on the field names it expects)."""
     msg, _, at = text.partition(" - at `")
     key = at.startswith("key` in `")  # a map's key, not its value, is wrong
     where = at.removeprefix("key` in `").rstrip("`").removeprefix("$").removeprefix(".") or "message"
