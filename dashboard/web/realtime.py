@@ -13,16 +13,30 @@ from flask_socketio import Namespace, SocketIO
 from ..auth.identity import principal_for_credential
 from ..auth.permissions import AccessDenied, declared, require, signed_in
 from ..errors import DomainError, NotFound, socket_error
+from .handler_threads import HandlerThreads
 
 log = logging.getLogger("dashboard.realtime")
 _credentials: dict[tuple[str, str], str | None] = {}
 _principals: dict[tuple[str, str], tuple[object, int | None, float]] = {}  # reused while valid
 
 
+class DashboardSocketIO(SocketIO):
+    """Flask-SocketIO whose background tasks, each event's handler among them, run on kept
+    threads in the threading mode instead of a new thread each (handler_threads.py: the new
+    thread was the slowest hop of a drive command). python-socketio starts every task through
+    its server's public ``start_background_task``; tests/realtime/test_handler_threads.py fails
+    if events stop coming through it."""
+
+    def init_app(self, app, **kwargs):
+        super().init_app(app, **kwargs)
+        if self.server is not None and self.server.async_mode == "threading":
+            self.server.start_background_task = HandlerThreads().start_background_task
+
+
 def make_socketio(async_mode: str, message_queue: str | None, origin_allowed) -> SocketIO:
-    return SocketIO(async_mode=async_mode, message_queue=message_queue, manage_session=False,
-                    cors_allowed_origins=origin_allowed, max_http_buffer_size=1_000_000,
-                    logger=False, engineio_logger=False)
+    return DashboardSocketIO(async_mode=async_mode, message_queue=message_queue, manage_session=False,
+                             cors_allowed_origins=origin_allowed, max_http_buffer_size=1_000_000,
+                             logger=False, engineio_logger=False)
 
 
 def same_origin_or_embed(embed_origins):
