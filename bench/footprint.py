@@ -16,8 +16,10 @@ printed, and each process's RSS (the worker's alone is what `ps` shows for the a
 
 With --robot-install the dashboard rows are measured a second time with the libraries that only
 the bench, scale and test extras install (aiohttp, redis, websocket-client) made unimportable
-(bench/footprint_site), as on a robot installed without them: python-engineio and
-python-socketio import them whenever they are present.
+(bench/footprint_site), as on a robot installed without them: python-socketio imports redis
+whenever it is present (python-engineio's clients would import aiohttp and websocket-client, but
+the dashboard imports Socket.IO without them: dashboard/web/socketio_import.py; requests, which
+the Docker SDK installs on a robot too, likewise).
 
     .venv/bin/python bench/footprint.py [--settle 15] [--samples 10] [--no-ros] [--robot-install]
 """
