@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import signal
 import ssl
@@ -85,7 +86,8 @@ class Agent:
     def health(self) -> dict[str, Any]:
         from robot_link.host import host_health
 
-        return {"host": host_health(), "battery": self.backend.battery(), "sensors": self.backend.sensor_health()}
+        return {"host": host_health(), "battery": self.backend.battery(), "sensors": self.backend.sensor_health(),
+                "process": {"gc_frozen": gc.get_freeze_count()}}
 
     def state(self) -> dict[str, Any]:
         return {"safety": self.safety.snapshot(), "measured": self.backend.measured(),
@@ -154,6 +156,7 @@ class Agent:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self._stop.set)
         await self.start(listen, tls)
+        log.debug("%d start-up objects frozen for the cyclic GC", freeze_start_up_objects())
         extra_tasks = [asyncio.create_task(coro) for coro in extra]
         print(f"robot-agent {self.backend.robot} ({self.backend.kind}) ready on {', '.join(listen)}", flush=True)
         try:
@@ -163,6 +166,17 @@ class Agent:
                 task.cancel()
             await asyncio.gather(*extra_tasks, return_exceptions=True)
             await self.stop()
+
+
+def freeze_start_up_objects() -> int:
+    """Once the agent is ready: its start-up objects (modules, rclpy's message types, the map)
+    are moved out of the cyclic garbage collector's sight, after collecting start-up garbage.
+    A full collection then walks only what was made since: one over the ROS agent's ~96k start-up
+    objects took 15 ms, a wait for the drive command in flight (bench/teleop_latency.py). The
+    dashboard's worker does the same (dashboard/server.py). How many objects are frozen."""
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
 
 
 class ControlLoop:

@@ -112,3 +112,11 @@ def test_reading_the_imu_does_not_change_a_run():
         return robot.state.x, robot.state.y, robot.state.yaw
 
     assert run(True) == run(False)
+
+
+def test_the_ready_agent_froze_its_start_up_objects_for_the_gc(robot):
+    """Once ready, the agent moves its start-up objects out of the cyclic GC's sight (a full
+    collection over them held a drive command for 15 ms): its health call says how many."""
+    link, _ = robot
+    frozen = link.call("health")["process"]["gc_frozen"]
+    assert frozen > 5000, frozen  # the modules, the map, the world: tens of thousands of objects
