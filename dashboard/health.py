@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
-import gc
 import os
 import stat
 
 import psutil
 
 from robot_link.host import host_health
+
+# How many start-up objects the worker froze for the cyclic GC (dashboard/server.py). Kept here
+# because gc.get_freeze_count() walks every frozen object: ~100k of them scattered over the
+# heap cost milliseconds a call, and the diagnostics monitor reads this health every second.
+_frozen_at_start = 0
+
+
+def note_frozen(count: int) -> None:
+    global _frozen_at_start
+    _frozen_at_start = count
 
 
 def open_sockets(fd_dir: str = "/proc/self/fd") -> int | None:
@@ -35,4 +44,4 @@ def server_health(realtime_connections: int) -> dict:
         threads = proc.num_threads()
     return {"host": host_health(), "process": {"pid": proc.pid, "rss": rss, "open_sockets": open_sockets(),
                                                "threads": threads, "realtime_connections": realtime_connections,
-                                               "gc_frozen": gc.get_freeze_count()}}
+                                               "gc_frozen": _frozen_at_start}}

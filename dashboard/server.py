@@ -312,7 +312,9 @@ def _gunicorn_app(options: dict, config_pickle: bytes):
             signal.signal(signal.SIGTERM, on_term)
             signal.siginterrupt(signal.SIGTERM, False)  # as gunicorn has it: requests' system calls go on
             _start_robots(shutdown.st)
-            freeze_start_up_objects()
+            from .health import note_frozen
+
+            note_frozen(freeze_start_up_objects())
 
         def _worker_interrupted(self, worker):  # SIGINT/SIGQUIT: gunicorn exits at once after this
             if self.shutdown is not None:

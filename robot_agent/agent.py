@@ -28,6 +28,7 @@ class Agent:
             raise ValueError("the link token must have at least 16 characters")
         self.backend = backend
         self.token = token
+        self.gc_frozen = 0  # start-up objects frozen for the cyclic GC once ready (run_forever)
         self.safety = safety or Safety()
         self.safety._on_event = self._safety_event
         self.hub = StreamHub()
@@ -87,7 +88,7 @@ class Agent:
         from robot_link.host import host_health
 
         return {"host": host_health(), "battery": self.backend.battery(), "sensors": self.backend.sensor_health(),
-                "process": {"gc_frozen": gc.get_freeze_count()}}
+                "process": {"gc_frozen": self.gc_frozen}}
 
     def state(self) -> dict[str, Any]:
         return {"safety": self.safety.snapshot(), "measured": self.backend.measured(),
@@ -156,7 +157,8 @@ class Agent:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self._stop.set)
         await self.start(listen, tls)
-        log.debug("%d start-up objects frozen for the cyclic GC", freeze_start_up_objects())
+        self.gc_frozen = freeze_start_up_objects()  # kept: counting them again walks them all
+        log.debug("%d start-up objects frozen for the cyclic GC", self.gc_frozen)
         extra_tasks = [asyncio.create_task(coro) for coro in extra]
         print(f"robot-agent {self.backend.robot} ({self.backend.kind}) ready on {', '.join(listen)}", flush=True)
         try:
