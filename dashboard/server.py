@@ -78,24 +78,16 @@ def tune_malloc() -> dict[str, bool]:
 
 
 def freeze_start_up_objects() -> int:
-    """Move the objects made at start-up (modules, routes, schemas: most of the process's) out of
-    the cyclic garbage collector's sight, once the worker is ready; its start-up garbage is
-    collected first. A full collection then walks only what was made since: without this, one
-    paused every thread for 50-80 ms about once in 300 drive commands while 50 viewers watched
-    (bench/teleop_latency.py, bench/RESULTS.md). How many objects are frozen."""
+    """Move the objects made so far out of the cyclic garbage collector's sight, after collecting
+    the garbage among them (it is freed, not frozen for good). How many are frozen. Done twice:
+    - in gunicorn's master just before it forks the worker, as Python's ``gc.freeze``
+      documentation advises for a fork without exec: the worker's collections then leave the
+      headers of what it inherited unwritten, so those pages stay shared with the master
+      (bench/footprint.py, robot install, smoke: PSS summed 1.8-2.6 MiB lower, USS 3-4 MiB);
+    - in the worker once it is ready (modules, routes, schemas: most of the process's): a full
+      collection then walks only what was made since; without this one paused every thread for
+      50-80 ms about once in 300 drive commands while 50 viewers watched (bench/teleop_latency.py)."""
     gc.collect()
-    gc.freeze()
-    return gc.get_freeze_count()
-
-
-def freeze_before_fork() -> int:
-    """In gunicorn's master, just before it forks the worker: its objects (gunicorn, the modules
-    the worker needs too) are moved out of the cyclic garbage collector's sight, as Python's
-    ``gc.freeze`` documentation advises before a fork without exec. The worker's collections
-    then leave the headers of what it inherited unwritten, so those pages stay shared with the
-    master instead of being copied into the worker (bench/footprint.py, robot install, smoke:
-    the master's and worker's PSS summed 1.8-2.6 MiB lower, their USS 3-4 MiB). How many are frozen."""
-    gc.collect()  # garbage is freed, not frozen for good
     gc.freeze()
     return gc.get_freeze_count()
 
@@ -290,7 +282,7 @@ def _gunicorn_app(options: dict, config_pickle: bytes):
             return app
 
         def _worker_forking(self, arbiter, worker):  # in the master
-            freeze_before_fork()
+            freeze_start_up_objects()
 
         def _worker_started(self, arbiter, worker):  # in the worker, before the app and its threads
             tune_malloc()

@@ -1,5 +1,5 @@
 """gunicorn's master freezes its objects for the garbage collector before it forks the worker
-(dashboard/server.py, freeze_before_fork): the worker's collections then leave the pages it
+(dashboard/server.py, freeze_start_up_objects): the worker's collections then leave the pages it
 inherited unwritten, shared with the master, not copied (issue 18's footprint on a robot,
 bench/footprint.py)."""
 
