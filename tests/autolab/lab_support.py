@@ -65,6 +65,10 @@ def lab_toml(lab: SimLab) -> str:
 [agents.forward]
 command = ["{AIDO_PYTHON}", "{agents / 'agent.py'}"]
 
+[agents.straight]
+command = ["{AIDO_PYTHON}", "{agents / 'agent.py'}"]
+env = {{ FORWARD_AGENT_STRAIGHT = "1" }}
+
 [agents.crashing]
 command = ["{AIDO_PYTHON}", "{DATA / 'crashing_agent.py'}"]
 

@@ -133,7 +133,9 @@ def test_a_lighting_change_mid_run_invalidates_the_episode(console, sim_lab):
 
 
 def test_a_collision_with_a_parked_robot_terminates_the_episode(console):
-    done = console.wait_final(console.submit("collide", "forward")["id"])
+    # straight ahead: the forward agent's turn follows the frames it saw, and at its sharpest
+    # (a 0.14 m radius) it can circle past the robot parked 0.12 m ahead
+    done = console.wait_final(console.submit("collide", "straight")["id"])
     assert done["state"] == "success", done
     episode = done["episodes"][0]
     assert episode["termination"] == "collision", episode

@@ -1,9 +1,16 @@
 """An unmodified-style AIDO lane-following agent, as the templates write them: it runs under the
 reference wrapper (zuper-nodes-z6) with the reference protocol (aido-protocols-daffy). It drives
-forward with a slight left turn, steering a little by the camera image's size (deterministic)."""
+forward with a slight left turn, steering a little by the camera image's size (deterministic).
+With FORWARD_AGENT_STRAIGHT=1 in its environment it drives straight ahead: where it goes then
+does not depend on which frames it saw (a test of a collision with a robot parked ahead)."""
+
+import os
 
 from aido_schemas import (Context, DB20Commands, DB20ObservationsWithTimestamp, EpisodeStart, GetCommands,
                           LEDSCommands, PWMCommands, RGB, protocol_agent_DB20_timestamps, wrap_direct)
+
+
+STRAIGHT = os.environ.get("FORWARD_AGENT_STRAIGHT") == "1"  # the wrapper owns argv
 
 
 class ForwardAgent:
@@ -23,7 +30,7 @@ class ForwardAgent:
         self.observations += 1
 
     def on_received_get_commands(self, context: Context, data: GetCommands):
-        turn = 0.05 + (self.last_size % 7) / 100.0
+        turn = 0.0 if STRAIGHT else 0.05 + (self.last_size % 7) / 100.0
         wheels = PWMCommands(motor_left=0.3 - turn, motor_right=0.3 + turn)
         green = RGB(0.0, 1.0, 0.0)
         leds = LEDSCommands(green, green, green, green, green)
