@@ -1,3 +1,3 @@
 """robot-dashboard: a browser-based robot dashboard and IDE gateway (a small web CMS core)."""
 
-__version__ = "0.1.0"
+from robot_link import __version__  # noqa: F401  (one version for the project, kept there)

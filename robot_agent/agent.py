@@ -14,6 +14,7 @@ from typing import Any
 
 from .backends.base import Backend
 from .link import server as link_server
+from robot_link import __version__
 from robot_link.protocol import Call, Event, Reply
 from .safety import Decision, Safety
 from .streams import StreamHub
@@ -42,7 +43,7 @@ class Agent:
 
     # -- link callbacks -------------------------------------------------------------------------
     def describe(self) -> dict[str, Any]:
-        return {**self.backend.describe(), "agent_version": _version(), "started_at": self.started_at}
+        return {**self.backend.describe(), "agent_version": __version__, "started_at": self.started_at}
 
     def drive(self, client: str, v: float, omega: float, sent: float | None = None) -> Decision:
         """``sent``: when the client sent the command (this agent's clock, UNIX s), if it says.
@@ -207,12 +208,3 @@ class ControlLoop:
                 log.exception("applying the velocity failed")
             next_at = max(next_at + period, time.monotonic())
             self._stopped.wait(next_at - time.monotonic())
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("robot-dashboard")
-    except PackageNotFoundError:
-        return "unknown"

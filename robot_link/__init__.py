@@ -5,3 +5,7 @@
 dashboard shows for its own machine). Both sides import it; it imports neither (import-linter
 contracts in pyproject.toml). docs/robot-link.md is the normative description.
 """
+
+# The project's version (pyproject.toml reads it here): the dashboard and the agent come from one
+# release, and the agent says its version without importlib.metadata (+3 MiB of email, zipfile...).
+__version__ = "0.1.0"
