@@ -71,6 +71,7 @@ def child(args) -> int:
         pass
     else:
         ros_memory.skip_code_generator()
+        getattr(ros_memory, "defer_imports", list)()  # numpy, PyYAML (absent in older checkouts)
         ros_memory.use_fastdds_profile()
     import rclpy  # noqa: F401  (the backend's first act)
 
@@ -82,7 +83,9 @@ def child(args) -> int:
 
     def modules_later() -> None:  # what is loaded once the agent runs, for the report
         time.sleep(args.settle / 2)
-        tops = sorted({name.split(".")[0] for name in list(sys.modules) if not name.startswith("_")})
+        # a module deferred by ros_memory (a stand-in, not loaded) is not counted
+        tops = sorted({name.split(".")[0] for name, module in list(sys.modules.items())
+                       if not name.startswith("_") and type(module).__name__ != "DeferredModule"})
         Path(args.steps + ".modules").write_text(json.dumps(tops))
 
     threading.Thread(target=modules_later, daemon=True).start()

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 import cbor2
 
 from ..backends.base import CAMERA_STREAM
-from ..backends.sim.robot import velocity_for_pwm
+from ..backends.db21 import velocity_for_pwm
 from .wire import DeadPeer, WireError, control, read_item, topic, write_item
 
 if TYPE_CHECKING:

@@ -31,6 +31,7 @@ from . import leds as led_rules
 from . import ros_memory
 from .base import CAMERA_STREAM, TELEMETRY_STREAM, Backend, sensor_status
 from .ros_drive import DriveGate, fill
+from .ros_imu import read_imu
 from .ros_messages import message_class, stamp_seconds, to_map
 from .ros_odometry import WheelOdometry
 from .ros_profiles import DUCKIETOWN, Profile
@@ -52,6 +53,7 @@ class RosBackend(Backend):
         if os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST":
             os.environ.setdefault("ROS_STATIC_PEERS", "127.0.0.1")  # works without multicast on lo
         ros_memory.skip_code_generator()  # before anything imports rosidl_generator_py
+        ros_memory.defer_imports()  # numpy and PyYAML, before rclpy's modules import them
         ros_memory.use_fastdds_profile()  # before rclpy.init reads the environment
         import rclpy  # noqa: F401  (fail early, with a clear message from the CLI)
 
@@ -112,10 +114,11 @@ class RosBackend(Backend):
         callbacks = {"camera": self._on_camera, "encoder_left": lambda m: self._on_ticks("left", m),
                      "encoder_right": lambda m: self._on_ticks("right", m), "tof": self._on_tof,
                      "imu": self._on_imu, "battery": self._on_battery}
+        raw = {"imu"}  # read from its bytes: rclpy's Imu object would load numpy (ros_imu.py)
         for role, callback in callbacks.items():
             if self.profile.topic(role):
                 qos = camera_qos if role == "camera" else qos_profile_sensor_data  # matches any publisher
-                self.node.create_subscription(self._classes[role], self.full(role), callback, qos)
+                self.node.create_subscription(self._classes[role], self.full(role), callback, qos, raw=role in raw)
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
         self._spin = threading.Thread(target=self._spin_forever, name="ros-spin", daemon=True)
@@ -156,10 +159,11 @@ class RosBackend(Backend):
         value = msg.range if math.isfinite(msg.range) else None
         self._sensors["tof"] = (time.monotonic(), {"range": value, "min": msg.min_range, "max": msg.max_range})
 
-    def _on_imu(self, msg) -> None:
-        w, a = msg.angular_velocity, msg.linear_acceleration
-        self._sensors["imu"] = (time.monotonic(), {"angular_velocity": [w.x, w.y, w.z],
-                                                   "linear_acceleration": [a.x, a.y, a.z]})
+    def _on_imu(self, raw: bytes) -> None:
+        try:
+            self._sensors["imu"] = (time.monotonic(), read_imu(raw))
+        except ValueError as exc:  # a publisher of another type or encoding: not data
+            log.debug("ignored an IMU message: %s", exc)
 
     def _on_battery(self, msg) -> None:
         # sensor_msgs/BatteryState.percentage is 0..1 (NaN when unknown)

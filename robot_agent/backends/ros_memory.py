@@ -7,14 +7,24 @@
   logged at debug level and the runtime part works without it). The agent never generates
   code in its own process (duckietown_msgs are built by a subprocess), so it says the generator
   is absent, through sys.modules (the import system's documented way to make an import fail).
+- numpy and PyYAML (~14 MiB together): rclpy's message modules ``import numpy`` for the
+  fixed-size arrays of some types (every Jazzy service's ServiceEventInfo, sensor_msgs'
+  CameraInfo, which its package's ``__init__`` imports), and rclpy.parameter imports PyYAML for
+  parameter files, although an agent bridging the Duckietown topics never builds such a message
+  nor reads such a file (the IMU, whose covariances are fixed arrays, is read from its bytes:
+  ros_imu.py). They are deferred: the module is loaded on its first use, not at import.
 - Fast DDS: a default XML profile in which histories allocate per sample and reuse (DYNAMIC_REUSABLE)
   instead of preallocating (~1 MiB less), unless the operator configured Fast DDS already.
 """
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import os
 import sys
+import threading
+import types
 from pathlib import Path
 
 GENERATOR = "rosidl_generator_py.generate_py_impl"  # the part of rosidl_generator_py that needs lark and empy
@@ -34,6 +44,53 @@ def skip_code_generator() -> bool:
         return False
     sys.modules[GENERATOR] = None
     return True
+
+
+DEFERRED = ("numpy", "yaml")
+
+
+class DeferredModule(types.ModuleType):
+    """Stands in ``sys.modules`` for a module not imported yet: ``import name`` binds it without
+    loading anything, and the first attribute read (``numpy.zeros``, a submodule's import asking
+    for ``__path__``) imports the real module, which then takes its place in ``sys.modules``
+    and lends this stand-in its attributes.
+
+    Not importlib.util.LazyLoader: on Python 3.11 ``import numpy`` of a module already in
+    sys.modules reads its ``__spec__``, which makes a LazyLoader module load at once."""
+
+    def __init__(self, name: str, spec):
+        super().__init__(name)
+        self.__spec__ = spec  # what the import system reads; no __path__: a submodule needs the real one
+        self.__loader__ = spec.loader
+        self.__dict__["_lock"] = threading.Lock()
+
+    def __getattr__(self, attr: str):  # only for attributes not set: everything but the above
+        with self.__dict__["_lock"]:
+            real = sys.modules.get(self.__name__)
+            if real is self or real is None:
+                del sys.modules[self.__name__]
+                try:
+                    real = importlib.import_module(self.__name__)
+                except BaseException:
+                    sys.modules.setdefault(self.__name__, self)
+                    raise
+            self.__dict__.update(real.__dict__)
+        return getattr(real, attr)
+
+
+def defer_imports(names=DEFERRED) -> list[str]:
+    """Put a DeferredModule in sys.modules for each installed module of ``names`` that nothing
+    imported yet. Returns the names deferred here."""
+    deferred = []
+    for name in names:
+        if name in sys.modules:
+            continue
+        spec = importlib.util.find_spec(name)
+        if spec is None:
+            continue
+        sys.modules[name] = DeferredModule(name, spec)
+        deferred.append(name)
+    return deferred
 
 
 def use_fastdds_profile(environ=os.environ, cwd: Path | None = None) -> bool:

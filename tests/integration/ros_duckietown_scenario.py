@@ -145,6 +145,8 @@ try:
     out["measured_after_release"] = link.latest["telemetry"].payload.get("velocity")
     out["tof"] = link.latest["telemetry"].payload.get("tof")
     out["imu"] = link.latest["telemetry"].payload.get("imu")
+    # the IMU's fixed-size covariances would be numpy arrays in rclpy's message: read as bytes
+    out["agent_maps_numpy"] = any("numpy" in line for line in open(f"/proc/{a.proc.pid}/maps"))
     health = link.call("health")
     out["battery_health"] = health.get("battery")
     out["sensor_health"] = health.get("sensors")

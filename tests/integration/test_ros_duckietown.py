@@ -71,6 +71,8 @@ def test_encoder_ticks_come_back_as_odometry_and_measured_speed(seen):
 def test_tof_imu_and_battery_reach_telemetry_and_health(seen):
     assert seen["tof"]["range"] == pytest.approx(0.42, abs=1e-4)
     assert seen["imu"]["angular_velocity"][2] == pytest.approx(0.25)
+    assert seen["imu"]["linear_acceleration"][2] == pytest.approx(9.81)
+    assert seen["agent_maps_numpy"] is False  # ~13 MiB the agent does not need (ros_memory.py)
     assert seen["battery_health"] == {"percentage": 87.0}
     sensors = seen["sensor_health"]
     assert sensors["tof"]["status"] == "ok" and sensors["tof"]["topic"] == "/duckie/front_center_tof_driver_node/range"

@@ -204,3 +204,58 @@ def test_a_default_profile_file_in_the_working_directory_is_left_alone(tmp_path)
     (tmp_path / "elsewhere").mkdir()
     assert ros_memory.use_fastdds_profile(environ, cwd=tmp_path / "elsewhere")  # the agent's, then
     assert environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(ros_memory.FASTDDS_PROFILE)
+
+
+def test_imu_bytes_are_read_as_rclpy_writes_them():
+    """ros_imu.read_imu against rclpy's own serialization of sensor_msgs/Imu: every alignment of
+    the doubles after header.frame_id (its length 0 to 9), values that are not finite."""
+    seen = last_json(python("""
+        import json, math
+        from rclpy.serialization import serialize_message
+        from sensor_msgs.msg import Imu
+        from robot_agent.backends.ros_imu import read_imu
+        cases = []
+        for n in range(10):
+            msg = Imu()
+            msg.header.frame_id = "f" * n
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 1_700_000_000 + n, 999_999_999
+            msg.orientation.w = 0.5
+            msg.orientation_covariance[0] = msg.linear_acceleration_covariance[8] = 7.0
+            msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = 0.1 * n, -2.5, float("nan")
+            msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = 1e-3, 0.0, 9.81 + n
+            read = read_imu(serialize_message(msg))
+            cases.append([read, [0.1 * n, -2.5, None], [1e-3, 0.0, 9.81 + n]])
+        print(json.dumps(cases))
+        """))
+    assert len(seen) == 10
+    for read, angular, linear in seen:
+        assert read == {"angular_velocity": angular, "linear_acceleration": linear}
+
+
+def test_numpy_and_pyyaml_wait_until_used():
+    """The backend defers numpy and PyYAML: rclpy and every bridged type load without them, and
+    the first real use (a message with a fixed-size array, a numpy submodule) loads them."""
+    seen = last_json(python("""
+        import json, sys
+        from robot_agent.backends.ros import RosBackend
+        from robot_agent.backends.ros_messages import message_class
+        from robot_agent.backends.ros_profiles import DUCKIETOWN
+        RosBackend("duck")
+        import rclpy.node, rclpy.parameter
+        from rcl_interfaces.srv import GetParameters
+        from service_msgs.msg import ServiceEventInfo
+        for name in {t.type for t in DUCKIETOWN.topics.values() if t}:
+            message_class(name)
+        mapped = lambda lib: any(lib in line for line in open("/proc/self/maps"))
+        before = {"numpy": mapped("numpy"), "yaml": "yaml.loader" in sys.modules,
+                  "stand_in": type(sys.modules["numpy"]).__name__}
+        from sensor_msgs.msg import CameraInfo
+        shape = list(CameraInfo().k.shape)
+        import numpy.linalg, yaml
+        print(json.dumps({"before": before, "shape": shape, "norm": float(numpy.linalg.norm([3.0, 4.0])),
+                          "numpy": mapped("numpy"), "real": type(sys.modules["numpy"]).__name__,
+                          "yaml": yaml.safe_load("a: 1")}))
+        """))
+    assert seen["before"] == {"numpy": False, "yaml": False, "stand_in": "DeferredModule"}, seen
+    assert seen["shape"] == [9] and seen["norm"] == 5.0 and seen["numpy"] and seen["real"] == "module"
+    assert seen["yaml"] == {"a": 1}

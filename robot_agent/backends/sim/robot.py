@@ -9,12 +9,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..db21 import BASELINE, MAX_WHEEL_SPEED, WHEEL_RADIUS, velocity_for_pwm  # noqa: F401 (the sim's drive)
 from .world import DuckietownMap
 
-WHEEL_RADIUS = 0.0318  # m
-BASELINE = 0.1  # m, distance between the wheels
 TICKS_PER_REV = 135
-MAX_WHEEL_SPEED = 0.7  # m/s at PWM 1
 MAX_WHEEL_ACCEL = 3.0  # m/s^2
 TOF_MAX = 1.2  # m
 ROBOT_RADIUS = 0.07  # m, for staying inside the map
@@ -75,12 +73,6 @@ def bodies_overlap(a: np.ndarray, b: np.ndarray) -> bool:
             if pa.max() <= pb.min() or pb.max() <= pa.min():
                 return False
     return True
-
-
-def velocity_for_pwm(left: float, right: float) -> tuple[float, float]:
-    """Body velocity (v, omega) that wheel duty cycles in [-1, 1] ask for."""
-    vl, vr = left * MAX_WHEEL_SPEED, right * MAX_WHEEL_SPEED
-    return (vl + vr) / 2, (vr - vl) / BASELINE
 
 
 class SimRobot:
