@@ -10,7 +10,6 @@ from pydantic import BaseModel, Field
 
 from dashboard.api import ApiBlueprint, ApiError, ApiModel, audit, current_principal, not_found
 
-from .definitions import json_schema
 from .lab import HostError
 
 
@@ -141,6 +140,8 @@ def create_blueprint(console) -> ApiBlueprint:
     @api.get("/experiments/schema", permission=view, response=dict[str, Any],
              summary="The JSON schema of an experiment definition file")
     def experiment_schema():
+        from .definitions import json_schema
+
         return json_schema()
 
     @api.get("/agents", permission=view, response=list[AgentInfo],

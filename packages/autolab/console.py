@@ -4,17 +4,21 @@ from __future__ import annotations
 
 import logging
 import time
+from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from .agents import AgentError, AgentSpec, make_spec
-from .definitions import BUNDLED_DIR, DefinitionsInvalid, Experiment, load_all
 from .jobs import JobError, Jobs
 from .lab import Lab
-from .metrics_service import JobMetrics
 from .rerun_viewer import Viewer
 from .labconfig import LabConfig, LabConfigError
+from .runner import Runner
 from .store import Store
-from .workflow import Runner
+
+if TYPE_CHECKING:  # loaded where they are first used: an idle dashboard needs none of them (issue 18)
+    from .agents import AgentSpec
+    from .definitions import Experiment
+    from .metrics_service import JobMetrics
 
 log = logging.getLogger("dashboard.pkg.autolab")
 
@@ -29,11 +33,16 @@ class Console:
         self.lab = Lab(lambda: [link for link in package.robots.links if not link.attached] if package.robots else [])
         self.jobs = Jobs(self.store, self.experiments, self.agents)
         self.jobs_dir = package.data_dir / "jobs"
-        self.metrics = JobMetrics(self.store, self.jobs_dir, self.lab.map)
         self.viewer = Viewer(package.data_dir / "rerun-home")
         self.runner: Runner | None = None
         self._lock_handle = None
         self._cache: tuple[tuple, dict] | None = None
+
+    @cached_property
+    def metrics(self) -> JobMetrics:
+        from .metrics_service import JobMetrics
+
+        return JobMetrics(self.store, self.jobs_dir, self.lab.map)
 
     @property
     def experiments_dir(self) -> Path:
@@ -43,6 +52,8 @@ class Console:
     def experiments(self) -> dict[str, Experiment]:
         """Bundled definitions and this lab's own (``<package data>/experiments/*.toml``);
         read again when a file changes. Raises JobError (422) naming every bad file."""
+        from .definitions import BUNDLED_DIR, DefinitionsInvalid, load_all
+
         folders = [BUNDLED_DIR, self.experiments_dir]
         key = tuple((str(p), p.stat().st_mtime_ns) for f in folders if f.is_dir() for p in sorted(f.glob("*.toml")))
         if self._cache is None or self._cache[0] != key:
@@ -62,6 +73,8 @@ class Console:
 
     # -- agents ---------------------------------------------------------------------------------
     def agents(self) -> dict[str, AgentSpec]:
+        from .agents import make_spec
+
         try:
             found = self.lab_config.agents()
         except LabConfigError as exc:
@@ -73,6 +86,8 @@ class Console:
         return dict(sorted(found.items()))
 
     def add_agent(self, name: str, image: str | None, command: list[str] | None, env: dict[str, str], by: str) -> AgentSpec:
+        from .agents import AgentError, make_spec
+
         if not image and not command:
             raise AgentError("give --image IMAGE [-- ARGS...] or -- COMMAND [ARGS...]")
         spec = make_spec(name=name, kind="docker" if image else "command", image=image, command=command or None, env=env)

@@ -1,6 +1,7 @@
 """Autolab: the lab page, experiment definitions, agents and durable jobs (see docs/autolab.md).
-The rules are in jobs.py (a plain service), the run in workflow.py; the REST API (api.py), the
-page and the command line (cli.py) are thin adapters over them."""
+The rules are in jobs.py (a plain service), the run in workflow.py (loaded by runner.py with the
+first job); the REST API (api.py), the page and the command line (cli.py) are thin adapters over
+them."""
 
 from __future__ import annotations
 

@@ -20,11 +20,14 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from .agents import AgentSpec, make_spec, AgentError
 from .lab import HostError
+
+if TYPE_CHECKING:  # agents.py is loaded when agents are read (console.py)
+    from .agents import AgentSpec
 
 
 class RobotEntry(BaseModel):
@@ -67,6 +70,8 @@ class LabConfig:
             raise LabConfigError(f"{self.path}: {problems}") from exc
 
     def agents(self) -> dict[str, AgentSpec]:
+        from .agents import AgentError, make_spec
+
         found = {}
         for name, entry in self.read().agents.items():
             kind = "docker" if entry.image is not None else "command"

@@ -5,16 +5,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from flask import Response, render_template, send_file, url_for
 from pydantic import BaseModel, Field
 
 from dashboard.api import ApiBlueprint, Invalid, NotFound
 
-from . import compare, report
-from .metrics_service import JobMetrics
-from .recording import FILE as RECORDING
+if TYPE_CHECKING:  # the metrics, tables and reports are loaded with the first request for them (issue 18)
+    from .metrics_service import JobMetrics
 
 MAX_COMPARED = 50
 
@@ -85,6 +84,8 @@ def repeatability(store, metrics: JobMetrics, job_ids: list[int]) -> dict:
         if job is None:
             raise NotFound(f"no job {job_id}")
         pairs.append((job_identity(job), metrics.job(job_id)))
+    from . import compare
+
     return compare.repeatability(pairs)
 
 
@@ -106,6 +107,8 @@ def create_results_blueprint(console) -> ApiBlueprint:
             raise Invalid(f"compare at most {MAX_COMPARED} jobs, not {len(ids)}", code="too_many_jobs")
         table = repeatability(console.store, console.metrics, ids)
         if query.format == "csv":
+            from . import compare
+
             name = "repeatability-" + "-".join(map(str, ids)) + ".csv"
             return Response(compare.to_csv(table), mimetype="text/csv",
                             headers={"Content-Disposition": f'attachment; filename="{name}"'})
@@ -113,12 +116,16 @@ def create_results_blueprint(console) -> ApiBlueprint:
 
     @api.get("/jobs/<int:job_id>/report", permission=view, summary="The job's report page (HTML)")
     def job_report(job_id: int):
+        from . import report
+
         content = report.build(console.store, console.metrics, console.jobs_dir, console.jobs.view(job_id))
         return Response(render_report(console.package, content), mimetype="text/html")
 
     @api.get("/jobs/<int:job_id>/episodes/<int:index>/files/<name>", permission=view,
              summary="One of an episode's files (AIDO logs, trajectory JSON or CSV, commands, ...)")
     def episode_file(job_id: int, index: int, name: str):
+        from . import report
+
         console.jobs.view(job_id)
         episode = console.store.episode(job_id, index)
         if episode is None:
@@ -135,6 +142,8 @@ def create_results_blueprint(console) -> ApiBlueprint:
     @api.get("/jobs/<int:job_id>/episodes/<int:index>/recording.rrd", permission=view,
              summary="The episode's rerun recording (camera frames, poses, commands, metrics, lighting)")
     def episode_recording(job_id: int, index: int):
+        from .recording import FILE as RECORDING
+
         console.jobs.view(job_id)
         episode = console.store.episode(job_id, index)
         path = Path(episode["folder"]) / RECORDING if episode is not None else None

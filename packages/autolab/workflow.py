@@ -17,8 +17,8 @@ from pathlib import Path
 from . import agents as agent_runner
 from .agents import AgentSpec, AgentUnusable
 from .definitions import Experiment, Role
-from .jobs import ABORTED, ERROR, FAILED, HOST_ERROR, SUCCESS, TIMEOUT, Jobs
-from .lab import CAMERA, TELEMETRY, HostError, Lab, latest_value
+from .jobs import ABORTED, ERROR, FAILED, HOST_ERROR, SUCCESS, TIMEOUT
+from .lab import CAMERA, TELEMETRY, HostError, latest_value
 from .metrics_service import MAP_FILE
 from .recorder import Recorder, aido_commands, read_envelopes
 from .recording import EpisodeRecording, finish_episode
@@ -45,44 +45,19 @@ class EpisodeOutcome:
     detail: dict = field(default_factory=dict)
 
 
-class Runner:
-    """Takes queued jobs one at a time and runs them in this lab."""
+class Workflow:
+    """The steps of one job, on the runner's thread (runner.py), with the runner's lab, settings
+    and the placements the operator confirms."""
 
-    def __init__(self, app_context, jobs: Jobs, lab: Lab, settings, lab_config, data_dir: Path):
-        self.app_context = app_context  # the runner's thread works in it (settings, robots, database)
-        self.jobs, self.lab, self._settings, self.lab_config = jobs, lab, settings, lab_config
-        self.data_dir = data_dir
-        self.confirmations: dict[int, threading.Event] = {}
-        self.logs_before: dict[str, set[Path]] = {}  # robot -> its AIDO session logs when its agent started
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+    def __init__(self, runner):
+        self.jobs, self.lab, self.lab_config, self.data_dir = runner.jobs, runner.lab, runner.lab_config, runner.data_dir
+        self._runner = runner
+        self.confirmations = runner.confirmations  # shared: the API sets the operator's confirmation there
+        self.logs_before = runner.logs_before
 
     @property
     def settings(self):
-        return self._settings()
-
-    def start(self) -> None:
-        self._thread = threading.Thread(target=self._loop, daemon=True, name="autolab runner")
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self.jobs.wake.set()
-        if self._thread is not None:
-            self._thread.join(timeout=10)
-
-    def _loop(self) -> None:
-        with self.app_context:
-            self._take_jobs()
-
-    def _take_jobs(self) -> None:
-        while not self._stop.is_set():
-            job = self.jobs.next_job()
-            if job is None:
-                self.jobs.wake.wait(1.0)
-                self.jobs.wake.clear()
-                continue
-            self.run(job)
+        return self._runner.settings
 
     # -- one job --------------------------------------------------------------------------------
     def run(self, job: dict) -> None:
