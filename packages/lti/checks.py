@@ -6,10 +6,13 @@ import os
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dashboard.api import start_child
 
-from .exercises import Exercise
+if TYPE_CHECKING:
+    from .exercises import Exercise
+
 
 OUTPUT_LIMIT = 4000
 

@@ -7,9 +7,13 @@ exercise without a Drive page (or whose grant withholds it), none."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from .exercises import Exercise, PageKind
+from .pages import PageKind
 from .learner_robots import Full, LearnerRobots, StartFailed
+
+if TYPE_CHECKING:
+    from .exercises import Exercise
 
 NO_ROBOT = "No robot is connected to this dashboard yet: ask the course staff."
 

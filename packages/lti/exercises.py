@@ -6,23 +6,18 @@ lti/exercises/``, where a file with the same id replaces the bundled one."""
 from __future__ import annotations
 
 import re
-from enum import Enum
 from pathlib import Path
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .pages import PageKind
 
 EXERCISE_ID = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
 
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
-
-
-class PageKind(str, Enum):
-    drive = "drive"  # the camera view and the drive controls
-    code = "code"  # code-server on the exercise folder
-    desktop = "desktop"  # the VNC desktop with the exercise's tools
 
 
 DesktopTool = Literal["terminal", "file-manager", "rviz"]  # the names packages/ide/desktop/session.py knows

@@ -10,10 +10,14 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from dashboard.api import Invalid, admin
 
-from .exercises import Exercise, PageKind
+from .pages import PageKind
+
+if TYPE_CHECKING:  # exercises.py is loaded when a course reads an exercise
+    from .exercises import Exercise
 
 ALWAYS = ("lti.learn",)  # open the exercise, run its check
 PAGE_PERMISSIONS = {

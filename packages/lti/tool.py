@@ -7,12 +7,17 @@ from __future__ import annotations
 import hashlib
 import urllib.parse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dashboard.api import Conflict, Invalid, NotFound, admin, external_account
 
-from . import ags, checks, exercises, grants, launch
+from . import grants, launch
 from .keys import KEY_FILE, ToolKey
+from .pages import PageKind
 from .store import Store
+
+if TYPE_CHECKING:  # the exercise definitions' models: loaded when a course first reads an exercise
+    from . import exercises
 
 LOGIN_TTL_S = 300  # the platform answers a login at once; a state lives a few minutes
 CREDENTIAL_TTL_S = 2 * 3600  # a learner's tab credential: one working session
@@ -137,7 +142,9 @@ class Tool:
 
     # -- exercises ------------------------------------------------------------------------------
     def exercises(self) -> tuple[dict[str, exercises.Exercise], list[str]]:
-        return exercises.load_all(*self.exercise_dirs)
+        from .exercises import load_all
+
+        return load_all(*self.exercise_dirs)
 
     def exercise(self, exercise_id: str) -> exercises.Exercise:
         found = self.exercises()[0].get(exercise_id)
@@ -155,7 +162,7 @@ class Tool:
         (``.desktop-tools``, read by the desktop's session)."""
         folder = self.learner_folder(user)
         folder.mkdir(parents=True, exist_ok=True)
-        if exercises.PageKind.desktop in exercise.pages:
+        if PageKind.desktop in exercise.pages:
             (folder / ".desktop-tools").write_text("".join(f"{t}\n" for t in exercise.tools))
         return folder
 
@@ -167,6 +174,8 @@ class Tool:
         exercise = self.exercise(found["exercise"])
         if exercise.check is None:
             raise Invalid(f"exercise {exercise.id!r} has no check to run", code="no_check")
+        from . import ags, checks  # with the first check a learner runs
+
         result = checks.run(exercise, self.learner_folder(found["user"]))
         grade_error = None
         try:

@@ -23,9 +23,9 @@ from dashboard.api import (ApiBlueprint, ApiModel, Forbidden, NotFound, allow_fr
 
 from . import exercise_robot, grants
 from .binding import COOKIE, STORAGE, cookie_name, storage_key, storage_target
-from .exercises import PageKind
 from .launch import AGS_CLAIM, CLAIM, DEEP_LINKING, DL_CLAIM, LaunchRefused, deep_linking_response
 from .learner_robots import LearnerRobots
+from .pages import PageKind
 from .tool import CREDENTIAL_TTL_S, DEEP_LINK_TTL_S, LOGIN_TTL_S, WINDOW_CODE_TTL_S, Tool, origin_of
 
 AUTHOR_ROLES = ("#Instructor", "#ContentDeveloper", "#Administrator")

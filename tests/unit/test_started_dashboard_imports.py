@@ -164,3 +164,39 @@ def test_a_dashboard_built_by_the_server_has_not_loaded_engineios_client_librari
                             input=pickle.dumps(load_config(tmp_path)), capture_output=True, timeout=120, cwd=ROOT)
     assert result.returncode == 0, result.stderr.decode()
     assert json.loads(result.stdout.decode().strip().splitlines()[-1]) == ["engineio", "flask_socketio"]
+
+
+
+SERVING = """
+import json, pickle, sys, time
+from dashboard import server
+config = pickle.loads(sys.stdin.buffer.read())
+app, st = server._build(config)
+assert app.test_client().get("/login").status_code == 200  # a viewer's first request starts the lab's runner
+packages = "robot_dashboard_packages."
+console = sys.modules[packages + "autolab.hooks"].consoles["autolab"]
+assert console.runner and console.runner._thread.is_alive(), console.runner
+time.sleep(0.5)  # the runner has looked for a job (there is none)
+idle = sorted(m for m in sys.argv[1:] if packages + m in sys.modules)
+with app.app_context():  # first use: loaded now
+    console.experiments(), console.agents(), console.metrics
+    lti = sys.modules[packages + "lti.hooks"]
+    lti.tool_of(next(p for p in st.registry.active() if p.id == "lti")).exercises()
+used = sorted(m for m in sys.argv[1:] if packages + m in sys.modules)
+print(json.dumps({"idle": idle, "used": used}))
+"""
+
+
+def test_a_serving_dashboard_loads_job_steps_metrics_and_exercise_models_on_first_use(tmp_path):
+    """Autolab's runner idles until a job is queued: the steps of a job (workflow.py), the agents,
+    the experiment definitions, the recorder and the metrics, tables and reports are loaded when
+    first used, not by a started, serving dashboard; likewise LTI's exercise models, checks and
+    grade service (a course reading an exercise, a learner's check)."""
+    lazy = [f"autolab.{m}" for m in ("workflow", "agents", "definitions", "recorder", "recording", "metrics_service",
+                                     "compare", "report", "evaluator")] + ["lti.exercises", "lti.checks", "lti.ags"]
+    result = subprocess.run([sys.executable, "-c", SERVING, *lazy], input=pickle.dumps(load_config(tmp_path)),
+                            capture_output=True, timeout=120, cwd=ROOT)
+    assert result.returncode == 0, result.stderr.decode()
+    got = json.loads(result.stdout.decode().strip().splitlines()[-1])
+    assert got["idle"] == []
+    assert {"autolab.agents", "autolab.definitions", "autolab.metrics_service", "lti.exercises"} <= set(got["used"])
