@@ -35,6 +35,11 @@ RATE_SAMPLES = 256  # arrivals kept per stream (enough for 2 s at 120 Hz)
 BACKOFF = (0.2, 0.5, 1, 2, 4, 8)
 ON_DEMAND_IDLE_S = 10.0  # an on-demand stream is unsubscribed this long after its last read
 EVERY_PENDING = 1000  # values kept for a stream subscribed with every=True while its callbacks are busy
+# The reader receives into one buffer of this size, kept for the connection (two camera frames;
+# a larger message takes several receives). A new bytes object per receive, as large, is a
+# mapping of its own under the worker's fixed mmap threshold (dashboard/server.py): each
+# camera frame cost an mmap, an mremap, a munmap and page faults.
+RECV_BUFFER = 65536
 
 
 class LinkError(Exception):
@@ -352,6 +357,7 @@ class RobotLink:
     def _serve(self) -> None:
         sock = self._socket()
         sock.settimeout(0.25)
+        buffer = memoryview(bytearray(RECV_BUFFER))
         for body in self._leftover:
             self._dispatch(decode_body(body))
         next_ping = 0.0
@@ -362,12 +368,12 @@ class RobotLink:
                 next_ping = now + PING_PERIOD
                 self._drop_unread(now)
             try:
-                data = sock.recv(262144)
+                n = sock.recv_into(buffer)
             except socket.timeout:
                 continue
-            if not data:
+            if not n:
                 raise LinkError("the agent closed the connection")
-            for body in self._reader.feed(data):
+            for body in self._reader.feed(buffer[:n]):  # feed copies what it keeps
                 try:
                     self._dispatch(decode_body(body))
                 except ProtocolError as exc:  # a bad message from the agent: report, carry on
