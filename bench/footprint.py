@@ -22,6 +22,13 @@ the dashboard imports Socket.IO without them: dashboard/web/socketio_import.py; 
 the Docker SDK installs on a robot too, likewise).
 
     .venv/bin/python bench/footprint.py [--settle 15] [--samples 10] [--no-ros] [--robot-install]
+        [--only TEXT] [--tree DIR ... --rounds N]
+
+Side by side (PSS depends on what else runs, so compare only runs of the same minutes): each
+--tree is a checkout (e.g. `git worktree add --detach /tmp/base COMMIT`, with .venv,
+node_modules and static/vendor linked from this one) whose dashboard is run instead of this
+one's, alternated with the other trees, --rounds times; --only keeps the variants whose name
+contains TEXT (e.g. --only "robot install, all").
 """
 
 from __future__ import annotations
@@ -141,6 +148,13 @@ def sim_agent(folder: Path) -> Proc:
                  f"unix:{folder / 'agent.sock'}", "--token-file", str(folder / "agent.token")], ready=" ready on ")
 
 
+def in_tree(env: dict, tree: Path | None) -> dict:
+    """The environment that runs the dashboard of another checkout (its modules first on the path)."""
+    if tree is None:
+        return env
+    return {**env, "PYTHONPATH": os.pathsep.join(filter(None, [str(tree), env.get("PYTHONPATH")]))}
+
+
 def dashboard_with_viewer(folder: Path, agent_folder: Path, settle: float, samples: int, env: dict) -> dict:
     import requests
     from playwright.sync_api import sync_playwright
@@ -200,7 +214,15 @@ def main() -> int:
     parser.add_argument("--no-ros", action="store_true", help="skip the ROS-backed agent")
     parser.add_argument("--robot-install", action="store_true",
                         help="also measure the dashboard without the extras' libraries (as on a robot)")
+    parser.add_argument("--only", default="", help="measure only the dashboard variants whose name contains this")
+    parser.add_argument("--tree", type=Path, action="append", default=[],
+                        help="a checkout whose dashboard to measure, alternated with the other --tree (repeatable)")
+    parser.add_argument("--rounds", type=int, default=1, help="with --tree: how many times each tree is measured")
     args = parser.parse_args()
+    trees = [tree.resolve() for tree in args.tree] or [None]
+    for tree in trees:
+        if tree is not None and not (tree / "dashboard" / "server.py").is_file():
+            parser.error(f"--tree {tree}: not a checkout of the dashboard")
     results = {}
     with tempfile.TemporaryDirectory(prefix="footprint-") as tmp:
         tmp = Path(tmp)
@@ -216,8 +238,15 @@ def main() -> int:
                 robot = {"PYTHONPATH": str(ROOT / "bench" / "footprint_site"), "FOOTPRINT_UNINSTALLED": EXTRAS_ONLY}
                 variants.update({f"{name}, robot install (no {EXTRAS_ONLY})": {**env, **robot}
                                  for name, env in list(variants.items())})
-            for k, (name, env) in enumerate(variants.items()):
-                results[name] = dashboard_with_viewer(tmp / f"dash{k}", tmp / "agent", args.settle, args.samples, env)
+            variants = {name: env for name, env in variants.items() if args.only in name}
+            k = 0
+            for name, env in variants.items():
+                for round_ in range(args.rounds if args.tree else 1):
+                    for tree in trees:
+                        label = name if tree is None else f"{name} [{tree}, round {round_ + 1}]"
+                        results[label] = dashboard_with_viewer(tmp / f"dash{k}", tmp / "agent", args.settle,
+                                                               args.samples, in_tree(env, tree))
+                        k += 1
             results["sim agent, dashboard linked"] = sample(agent.pid, 0, args.samples)
         finally:
             agent.stop()
