@@ -161,3 +161,21 @@ def test_the_monitor_streams_a_camera_only_while_someone_looks(agent, make_app, 
         assert wait_for(lambda: verdict() != "unknown", 10, 0.2)
     finally:
         st.robots.stop()
+
+
+def test_the_checks_read_the_dashboards_disk_not_its_whole_health_record(robot_app, monkeypatch):
+    """The monitor evaluates every 2 s: the dashboard's disk is all its checks read of the
+    dashboard's health; the whole record (temperatures, network, sockets) costs ~1.5 ms a call."""
+    import psutil
+
+    from dashboard import health
+
+    def whole_record(*args, **kwargs):
+        raise AssertionError("the checks read the whole health record")
+
+    monkeypatch.setattr(health, "server_health", whole_record)
+    with robot_app.app_context():
+        checks = {c["id"]: c for c in _monitor(robot_app).evaluate()}
+    assert abs(checks["dashboard.disk"]["value"] - psutil.disk_usage("/").percent) < 1
+    assert checks["dashboard.disk"]["status"] in ("ok", "warn", "fail")
+    assert get(robot_app, "/api/diagnostics/health").status_code == 500  # the API still reads the whole record
