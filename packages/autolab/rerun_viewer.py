@@ -62,7 +62,15 @@ class Viewer:
     def _start_locked(self) -> None:
         self.home.mkdir(parents=True, exist_ok=True)
         env = {"HOME": str(self.home), "PATH": os.environ.get("PATH", "/usr/bin:/bin")}
-        subprocess.run([str(BINARY), "analytics", "disable"], env=env, capture_output=True, timeout=60)
+        # a child like the viewer: it dies with the dashboard even while the dashboard waits here
+        setting = children.start([str(BINARY), "analytics", "disable"], env=env, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)
+        try:
+            setting.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            setting.kill()
+            setting.wait()
+            raise
         self.port = free_port()
         # a URL argument makes it serve the viewer only (no gRPC server); the page says what to open
         self._proc = children.start(
