@@ -5,11 +5,17 @@ job is taken, not with the dashboard (a robot's memory, issue 18)."""
 
 from __future__ import annotations
 
+import logging
 import threading
 from pathlib import Path
 
-from .jobs import Jobs
+from .jobs import HOST_ERROR, Jobs
 from .lab import Lab
+
+log = logging.getLogger("autolab.runner")
+# Jobs are queued through this process's API, which wakes the runner at once; the database is
+# also looked at this often, for a job queued otherwise (each look is two queries)
+POLL_S = 10.0
 
 
 class Runner:
@@ -46,12 +52,19 @@ class Runner:
         while not self._stop.is_set():
             job = self.jobs.next_job()
             if job is None:
-                self.jobs.wake.wait(1.0)
+                self.jobs.wake.wait(POLL_S)
                 self.jobs.wake.clear()
                 continue
             self.run(job)
 
     def run(self, job: dict) -> None:
-        from .workflow import Workflow
+        """Run one job to its end. A fault of ours (a module that does not load, a stored
+        definition that no longer validates) ends that job as a host error, and the runner
+        goes on with the next: the job must not stay evaluating and hold up the queue."""
+        try:
+            from .workflow import Workflow
 
-        Workflow(self).run(job)
+            Workflow(self).run(job)
+        except Exception as exc:
+            log.exception("autolab: job %s ended by an internal error", job["id"])
+            self.jobs.finish(job["id"], HOST_ERROR, f"internal error: {type(exc).__name__}: {exc}")

@@ -93,3 +93,24 @@ def test_steps_are_kept_in_order_with_their_times(service):
     assert [(s["step"], s["episode"]) for s in steps] == [("queued", None), ("compliance", None), ("init", 1)]
     assert [s["at"] for s in steps] == sorted(s["at"] for s in steps)
     assert steps[1]["detail"] == {"db": {"ok": True}}
+
+
+def test_a_job_the_runner_cannot_run_ends_as_a_host_error_and_the_queue_goes_on(service, tmp_path):
+    """A fault of ours (here a stored definition that no longer validates) must not leave the
+    job evaluating, which would hold up every job after it."""
+    import contextlib
+
+    from autolab.runner import Runner
+
+    from sqlalchemy import text
+
+    broken = service.submit("lf-loop", "fwd", 1, by="op")
+    with service.store.db.transaction() as conn:  # the stored copy of its definition, spoiled
+        conn.execute(text("UPDATE autolab_jobs SET definition = '{}' WHERE id = :id"), {"id": broken["id"]})
+    after = service.submit("lf-passive", "fwd", 1, by="op")
+    runner = Runner(contextlib.nullcontext(), service, lab=None, settings=lambda: None, lab_config=None,
+                    data_dir=tmp_path)
+    runner.run(service.next_job())
+    ended = service.store.job(broken["id"])
+    assert ended["state"] == jobs.HOST_ERROR and ended["reason"].startswith("internal error: ValidationError")
+    assert service.next_job()["id"] == after["id"]
