@@ -66,6 +66,7 @@ class RosBackend(Backend):
         self._lock = threading.Lock()
         self._odometry = WheelOdometry(self.profile.kinematics)
         self._sensors: dict[str, tuple[float, Any]] = {}  # role -> (receipt time, value)
+        self._imu_errors: set[str] = set()
         self._reach: tuple[float, str | None] = (float("-inf"), None)
         self._leds: dict | None = None
         self.node = None
@@ -121,6 +122,7 @@ class RosBackend(Backend):
                 self.node.create_subscription(self._classes[role], self.full(role), callback, qos, raw=role in raw)
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
+        ros_memory.stop_deferring()  # rclpy, the types and the node's services are in: imports are ordinary again
         self._spin = threading.Thread(target=self._spin_forever, name="ros-spin", daemon=True)
         self._spin.start()
         self._telemetry_task = asyncio.create_task(self._telemetry())
@@ -163,7 +165,9 @@ class RosBackend(Backend):
         try:
             self._sensors["imu"] = (time.monotonic(), read_imu(raw))
         except ValueError as exc:  # a publisher of another type or encoding: not data
-            log.debug("ignored an IMU message: %s", exc)
+            if str(exc) not in self._imu_errors:  # said once per kind, not at the IMU's rate
+                self._imu_errors.add(str(exc))
+                log.warning("ignored a message on %s: %s", self.full("imu"), exc)
 
     def _on_battery(self, msg) -> None:
         # sensor_msgs/BatteryState.percentage is 0..1 (NaN when unknown)

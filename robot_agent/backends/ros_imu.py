@@ -4,7 +4,7 @@ subscription): the angular velocity and linear acceleration the telemetry shows.
 Why not rclpy's message object: its covariances are fixed-size arrays, which rclpy builds as
 numpy arrays, so the first IMU message would load numpy (~13 MiB) into an agent that never uses
 it otherwise (ros_memory.py defers it). The layout is fixed by the message definition; a test
-checks this reader against rclpy's own serialization (tests/integration/test_ros_imu_bytes.py).
+checks this reader against rclpy's own serialization (tests/integration/test_ros_memory.py).
 """
 
 from __future__ import annotations

@@ -49,11 +49,20 @@ def skip_code_generator() -> bool:
 DEFERRED = ("numpy", "yaml")
 
 
+_ABSENT = object()
+_standing_in: list[str] = []
+
+
 class DeferredModule(types.ModuleType):
     """Stands in ``sys.modules`` for a module not imported yet: ``import name`` binds it without
-    loading anything, and the first attribute read (``numpy.zeros``, a submodule's import asking
-    for ``__path__``) imports the real module, which then takes its place in ``sys.modules``
-    and lends this stand-in its attributes.
+    loading anything, and the first attribute read (``numpy.zeros``) imports the real module,
+    which then takes its place in ``sys.modules`` and lends this stand-in its attributes.
+
+    Only for a window in which nothing imports a submodule (``import numpy.linalg`` would load
+    the real package to read its ``__path__``, and the import system would then run that
+    submodule a second time): rclpy's import and the node's start, whose modules only say
+    ``import numpy`` and ``import yaml``; stop_deferring() ends it. A broken install fails at
+    the first use, not at import, and every read retries the import until it succeeds.
 
     Not importlib.util.LazyLoader: on Python 3.11 ``import numpy`` of a module already in
     sys.modules reads its ``__spec__``, which makes a LazyLoader module load at once."""
@@ -65,14 +74,17 @@ class DeferredModule(types.ModuleType):
         self.__dict__["_lock"] = threading.Lock()
 
     def __getattr__(self, attr: str):  # only for attributes not set: everything but the above
+        name = self.__name__
         with self.__dict__["_lock"]:
-            real = sys.modules.get(self.__name__)
-            if real is self or real is None:
-                del sys.modules[self.__name__]
+            real = sys.modules.get(name, _ABSENT)
+            if real is self or real is None or real is _ABSENT:  # None: blocked, and the import says so
+                if real is self:
+                    del sys.modules[name]
                 try:
-                    real = importlib.import_module(self.__name__)
+                    real = importlib.import_module(name)
                 except BaseException:
-                    sys.modules.setdefault(self.__name__, self)
+                    if real is self:
+                        sys.modules.setdefault(name, self)
                     raise
             self.__dict__.update(real.__dict__)
         return getattr(real, attr)
@@ -80,7 +92,7 @@ class DeferredModule(types.ModuleType):
 
 def defer_imports(names=DEFERRED) -> list[str]:
     """Put a DeferredModule in sys.modules for each installed module of ``names`` that nothing
-    imported yet. Returns the names deferred here."""
+    imported yet, until stop_deferring(). Returns the names deferred here."""
     deferred = []
     for name in names:
         if name in sys.modules:
@@ -90,7 +102,17 @@ def defer_imports(names=DEFERRED) -> list[str]:
             continue
         sys.modules[name] = DeferredModule(name, spec)
         deferred.append(name)
+    _standing_in.extend(deferred)
     return deferred
+
+
+def stop_deferring() -> None:
+    """End the window: a later ``import numpy`` (or of a submodule) is an ordinary import. The
+    modules that imported a stand-in keep it; it lends them the real module on first use."""
+    while _standing_in:
+        name = _standing_in.pop()
+        if isinstance(sys.modules.get(name), DeferredModule):
+            del sys.modules[name]
 
 
 def use_fastdds_profile(environ=os.environ, cwd: Path | None = None) -> bool:

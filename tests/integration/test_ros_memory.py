@@ -249,13 +249,17 @@ def test_numpy_and_pyyaml_wait_until_used():
         mapped = lambda lib: any(lib in line for line in open("/proc/self/maps"))
         before = {"numpy": mapped("numpy"), "yaml": "yaml.loader" in sys.modules,
                   "stand_in": type(sys.modules["numpy"]).__name__}
+        from robot_agent.backends import ros_memory
+        ros_memory.stop_deferring()  # as the backend's start does once its node runs
+        import yaml.constructor  # a submodule first: an ordinary import now, each module run once
+        one_class = yaml.constructor.SafeConstructor is sys.modules["yaml.loader"].SafeConstructor
         from sensor_msgs.msg import CameraInfo
         shape = list(CameraInfo().k.shape)
-        import numpy.linalg, yaml
+        import numpy.linalg
         print(json.dumps({"before": before, "shape": shape, "norm": float(numpy.linalg.norm([3.0, 4.0])),
                           "numpy": mapped("numpy"), "real": type(sys.modules["numpy"]).__name__,
-                          "yaml": yaml.safe_load("a: 1")}))
+                          "one_class": one_class, "yaml": rclpy.parameter.yaml.safe_load("a: 1")}))
         """))
     assert seen["before"] == {"numpy": False, "yaml": False, "stand_in": "DeferredModule"}, seen
     assert seen["shape"] == [9] and seen["norm"] == 5.0 and seen["numpy"] and seen["real"] == "module"
-    assert seen["yaml"] == {"a": 1}
+    assert seen["one_class"] and seen["yaml"] == {"a": 1}  # rclpy's stand-in lends it the real PyYAML

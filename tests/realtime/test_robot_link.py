@@ -6,6 +6,8 @@ import time
 
 import cbor2
 import pytest
+import dashboard
+import robot_link
 from helpers import wait_for
 
 from robot_link.protocol import Ack, Error, FrameReader, Hello, Ping, Subscribe, Welcome, decode_body, encode
@@ -249,7 +251,9 @@ def test_estop_latches_until_cleared(agent):
 def test_calls_and_their_errors(agent):
     link = agent.link()
     assert link.wait_online()
-    assert link.call("describe")["name"] == "testbot"
+    described = link.call("describe")
+    assert described["name"] == "testbot" and described["agent_version"] == robot_link.__version__
+    assert robot_link.__version__ == dashboard.__version__  # one release, one version
     assert link.call("sim.set_illumination", {"value": 0.5}) == {"illumination": 0.5}
     with pytest.raises(Exception, match="between 0"):
         link.call("sim.set_illumination", {"value": "bright"})
