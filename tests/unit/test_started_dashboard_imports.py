@@ -171,12 +171,20 @@ SERVING = """
 import json, pickle, sys, time
 from dashboard import server
 config = pickle.loads(sys.stdin.buffer.read())
+import threading
 app, st = server._build(config)
-assert app.test_client().get("/login").status_code == 200  # a viewer's first request starts the lab's runner
 packages = "robot_dashboard_packages."
 console = sys.modules[packages + "autolab.hooks"].consoles["autolab"]
-assert console.runner and console.runner._thread.is_alive(), console.runner
-time.sleep(0.5)  # the runner has looked for a job (there is none)
+looked, next_job = threading.Event(), console.jobs.next_job
+def watched():
+    try:
+        return next_job()
+    finally:
+        looked.set()
+console.jobs.next_job = watched  # to know when the runner has looked for a job
+assert app.test_client().get("/login").status_code == 200  # a viewer's first request starts the lab's runner
+assert looked.wait(30), "the runner did not look for a job"
+time.sleep(0.2)  # and found none: it waits
 idle = sorted(m for m in sys.argv[1:] if packages + m in sys.modules)
 with app.app_context():  # first use: loaded now
     console.experiments(), console.agents(), console.metrics
