@@ -1,7 +1,9 @@
 """Reads and writes of what an admin chose for packages (their settings, disabled or not), kept
 in the database so that every dashboard process on it sees the same choice. Every write takes
 the next revision of the table (write transactions run one at a time: see database.py), so a
-process learns whether anything changed from one small read, ``revision()``."""
+process learns whether anything changed from one small read, ``revision()``; and that read is
+made only after something was written to the database at all (``Database.change_marker``: on
+SQLite a pragma, on PostgreSQL one round trip), since every process asks about once a second."""
 
 from __future__ import annotations
 
@@ -27,11 +29,21 @@ class Choice:
 class PackageSettings:
     def __init__(self, db: Database):
         self.db = db
+        # (change marker, a revision read after it): one tuple, replaced whole by any thread
+        self._known: tuple[int | str, int] | None = None
 
     def revision(self) -> int:
-        """The newest revision (0 when nothing was ever chosen)."""
+        """The newest revision (0 when nothing was ever chosen). Read again only when the
+        database's change marker moved since the last read (or is unknown)."""
+        marker = self.db.change_marker()  # before the read: a write in between moves it again
+        known = self._known
+        if marker is not None and known is not None and known[0] == marker:
+            return known[1]
         with self.db.read() as conn:
-            return int(conn.execute(select(func.coalesce(func.max(table.c.revision), 0))).scalar_one())
+            revision = int(conn.execute(select(func.coalesce(func.max(table.c.revision), 0))).scalar_one())
+        if marker is not None:
+            self._known = (marker, revision)
+        return revision
 
     def choices(self) -> tuple[int, dict[str, Choice]]:
         """The newest revision and every package's choice, read together."""

@@ -436,6 +436,45 @@ def test_lease_reads_are_reused_only_while_nothing_was_written(db):
     assert opened == []
 
 
+def test_the_settings_revision_is_read_only_after_a_write_and_sees_every_process_s(url):
+    """Every process asks for the packages' settings revision about once a second (the registry's
+    poll): with nothing written since its last look it answers without a read transaction; a
+    save through another process's handle is seen at the very next look."""
+    from dashboard.storage.package_settings import PackageSettings
+
+    here, elsewhere = Database(url), Database(url)  # two processes' handles
+    try:
+        migrate(here, "core", CORE_MIGRATIONS)
+        with here.transaction() as conn:
+            conn.execute(text("CREATE TABLE other (n INTEGER)"))
+        mine, theirs = PackageSettings(here), PackageSettings(elsewhere)
+        opened = []
+        read = here.read
+
+        def counting_read():
+            opened.append(1)
+            return read()
+
+        here.read = counting_read
+        assert mine.revision() == 0
+        opened.clear()
+        for _ in range(20):  # nothing written: no read transaction
+            assert mine.revision() == 0
+        assert opened == []
+        saved = theirs.save_settings("hello", {"greeting": "Moin"}, "admin")
+        assert mine.revision() == saved == 1 and opened == [1]
+        assert mine.revision() == 1 and opened == [1]
+        with elsewhere.transaction() as conn:  # a write elsewhere in the database: one read, same revision
+            conn.execute(text("INSERT INTO other VALUES (1)"))
+        assert mine.revision() == 1 and opened == [1, 1]
+        assert theirs.save_disabled("hello", True, "admin") == 2
+        assert mine.revision() == 2
+        assert mine.choices()[0] == 2 and mine.choices()[1]["hello"].disabled
+    finally:
+        here.dispose()
+        elsewhere.dispose()
+
+
 def test_a_shared_secret_is_made_once_for_every_process(url):
     from dashboard.storage.shared_secret import shared_secret
 
