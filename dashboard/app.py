@@ -66,7 +66,7 @@ def create_app(config: Config | None = None) -> Flask:
     app.register_blueprint(cms_blueprint)
     st.socketio.on_namespace(CoreNamespace())
 
-    st.robots, app.extensions[ROBOT_STATUS] = _robots(config, st)
+    st.robots, app.extensions[ROBOT_STATUS] = _robots(config, st, app)
     with app.app_context():  # hooks may use the package's services (db, robots, settings)
         _mount_packages(app, st)
     rest.limit_per_principal(app, st.limiter, lambda: st.core_settings().api_requests_per_minute)
@@ -95,7 +95,7 @@ def _signing_key(config: Config, db: Database) -> str:
     return shared_secret(db, "secret_key")
 
 
-def _robots(config: Config, st: DashboardState) -> tuple:
+def _robots(config: Config, st: DashboardState, app: Flask) -> tuple:
     """Links to the configured robot agents (they connect in the background once started), and
     what tells the open shells of their changes."""
     from .robots.registry import Robots
@@ -104,7 +104,7 @@ def _robots(config: Config, st: DashboardState) -> tuple:
     def changed(link):  # tell the open shells about online/offline (no pose: that would keep telemetry coming)
         pushes.push(st.robots.statuses(with_pose=False))  # each shell the robots it may see
 
-    pushes = RobotStatusPush(st.socketio)
+    pushes = RobotStatusPush(st.socketio, app)
     return Robots.from_config(config, on_change=changed), pushes
 
 

@@ -85,17 +85,23 @@ def socket_principal():
     return principal
 
 
+def resolved_again(principal):
+    """The principal as its credential (session row, token or grant) resolves now: its role,
+    permissions and robot scope of now; None once revoked or expired. Needs an app context."""
+    from ..auth.identity import principal_for_credential, principal_for_session
+
+    if principal.kind == "session":
+        return principal_for_session(principal.session_id)
+    credential = getattr(principal, "credential", None)
+    return principal_for_credential(credential) if credential else None
+
+
 def still_valid(principal, permission: str, *, recent: bool = True) -> bool:
     """Re-resolve a principal from its credential (session row, token or grant) and check it
     still holds ``permission``; for long-running streams. Needs an app context."""
-    from ..auth.identity import principal_for_credential, principal_for_session
     from ..auth.permissions import check
 
-    if principal.kind == "session":
-        fresh = principal_for_session(principal.session_id)
-    else:
-        credential = getattr(principal, "credential", None)
-        fresh = principal_for_credential(credential) if credential else None
+    fresh = resolved_again(principal)
     if fresh is None:
         return False
     try:

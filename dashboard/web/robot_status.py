@@ -2,14 +2,19 @@
 detached: to every shell of a principal that sees every robot at once (one room, one encoding),
 and to each shell of a principal with a robot scope its own robots only, so that nobody learns
 the names of robots they may not see (a course learner, of other learners' robots). A principal
-without the robot list's permission (``core.view``, as ``GET /api/robots``) gets no push at all."""
+without the robot list's permission (``core.view``, as ``GET /api/robots``) gets no push at all.
+Each shell's principal is resolved again before a push whenever the database changed since
+(a revoked session or token, a role without ``core.view``, a changed scope take effect at the
+next push, not at the next connection)."""
 
 from __future__ import annotations
 
 import threading
 
 from flask import current_app, request
-from flask_socketio import join_room
+from flask_socketio import join_room, leave_room
+
+from .realtime import resolved_again
 
 EXTENSION = "robot_status"
 ROOM = "robots:all"
@@ -17,12 +22,16 @@ PERMISSION = "core.view"  # the robot list's (GET /api/robots): the bar shows th
 
 
 class RobotStatusPush:
-    def __init__(self, socketio):
-        self.socketio = socketio
+    def __init__(self, socketio, app=None):
+        self.socketio, self.app = socketio, app  # the app: pushes come from the links' threads
+        self._shells: dict[str, tuple[object, object]] = {}  # connection -> (principal, db change marker then)
         self._scoped: dict[str, frozenset[str]] = {}  # shell connection -> its principal's robot scope
         self._lock = threading.Lock()
 
     def push(self, statuses: list[dict]) -> None:
+        if self.app is not None:
+            with self.app.app_context():
+                self._resolve_again()
         # this process's links, to this process's clients only: with a message queue a broadcast
         # would reach every process's clients, and a process going down would show them all offline
         self.socketio.emit("robots", statuses, namespace="/", to=ROOM, ignore_queue=True)
@@ -34,18 +43,49 @@ class RobotStatusPush:
 
     def joined(self, principal) -> None:
         """A shell connection of ``principal`` (in its connect handler)."""
-        if not principal.can(PERMISSION):
-            return
-        scope = getattr(principal, "robots", None)
-        if scope is None:
-            join_room(ROOM)
-        else:
-            with self._lock:
-                self._scoped[request.sid] = scope
+        from ..state import state
+
+        if principal.can(PERMISSION):
+            self._place(request.sid, principal, state().db.change_marker(), joining=True)
 
     def left(self) -> None:
         with self._lock:
+            self._shells.pop(request.sid, None)
             self._scoped.pop(request.sid, None)
+
+    def _place(self, sid: str, principal, marker, joining: bool = False) -> None:
+        """Into the room of those who see every robot, or to its own scope's pushes."""
+        scope = getattr(principal, "robots", None)
+        with self._lock:
+            if not joining and sid not in self._shells:
+                return  # it left meanwhile
+            self._shells[sid] = (principal, marker)
+            if scope is None:
+                self._scoped.pop(sid, None)
+            else:
+                self._scoped[sid] = scope
+        if scope is None:
+            join_room(ROOM, sid=sid, namespace="/")
+        else:
+            leave_room(ROOM, sid=sid, namespace="/")
+
+    def _resolve_again(self) -> None:
+        from ..state import state
+
+        marker = state().db.change_marker()
+        with self._lock:
+            shells = list(self._shells.items())
+        for sid, (principal, seen) in shells:
+            if marker is not None and marker == seen:
+                continue  # nothing was committed since: the principal is as it was
+            fresh = resolved_again(principal)
+            if fresh is not None and fresh.can(PERMISSION):
+                self._place(sid, fresh, marker)
+                continue
+            with self._lock:
+                self._shells.pop(sid, None)
+                self._scoped.pop(sid, None)
+            leave_room(ROOM, sid=sid, namespace="/")
 
 
 def of_app() -> RobotStatusPush | None:

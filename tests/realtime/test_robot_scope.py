@@ -164,3 +164,35 @@ def test_attach_robot_refuses_bad_input(two_robots):
                                ("unix:/nonexistent/x.sock", "short")):
             with pytest.raises(Invalid):
                 attach_robot(address, token)
+
+
+def test_a_scope_changed_or_a_token_revoked_while_connected_holds_at_the_next_push(two_robots, tmp_path):
+    """The status bar's pushes follow the principal as it is now, not as it was at connection:
+    a learner whose scope changed gets the new scope's robots only; a revoked token gets none."""
+    from dashboard.api import attach_robot, detach_robot
+
+    app = two_robots
+    st = app.extensions["robot_dashboard"]
+    learner, olga = _sio(app, "learner", "/"), _sio(app, "olga", "/")
+    learner.get_received("/"), olga.get_received("/")
+    users.set_robot_scope(st.db, "lti-learner", [BETA])  # while connected
+    tokens.revoke(st.db, tokens.resolve(st.db, app.tokens["olga"])["id"])
+
+    def pushed(client) -> list[list[str]]:
+        return [[r["name"] for r in m["args"][0]] for m in client.get_received("/") if m["name"] == "robots"]
+
+    third = AgentProcess(tmp_path / "c", "--token-file", str(app.first_agent.token_file), robot=GAMMA)
+    try:
+        with app.app_context():
+            link = attach_robot(third.address, app.first_agent.token)  # pushes: attached, then online
+        assert wait_for(lambda: link.online, 20)
+        seen_by_learner: list = []
+        assert wait_for(lambda: seen_by_learner.extend(pushed(learner)) or len(seen_by_learner) >= 2, 10)
+        assert all(names == [BETA] for names in seen_by_learner), seen_by_learner
+        assert pushed(olga) == []
+        with app.app_context():
+            detach_robot(link)
+    finally:
+        third.stop()
+        learner.disconnect(namespace="/")
+        olga.disconnect(namespace="/")
