@@ -85,23 +85,28 @@ class Monitor:
     def looking(self) -> bool:
         return time.monotonic() - self._last_look < LOOKING_S
 
-    def sample_illumination(self) -> None:
-        """Analyse the newest frame of each camera. While someone looks at the diagnostics the
-        monitor asks for frames itself (on demand: the link unsubscribes once nobody reads);
-        otherwise it uses only frames that arrive anyway, for a camera or drive page, so an
-        unwatched robot renders and sends nothing for the monitor."""
+    def sample_illumination(self) -> int:
+        """Analyse the newest frame of each camera; returns how many were new since the last
+        sample. While someone looks at the diagnostics the monitor asks for frames itself (on
+        demand: the link unsubscribes once nobody reads); otherwise it uses only frames that
+        arrive anyway, for a camera or drive page, so an unwatched robot renders and sends
+        nothing for the monitor (and, with no new frame, the next look waits for the next
+        history point's wake-up, at most a second: a viewer's first frame is sampled then)."""
         looking = self.looking
+        new = 0
         for key, link, cam in self.cameras():
             frame = link.wanted(cam["stream"], wait_s=0) if looking else link.latest.get(cam["stream"])
             if frame is None or self._seen.get(key) == frame.seq:
                 continue
             self._seen[key] = frame.seq
+            new += 1
             monitor = self.illumination.setdefault(key, illumination.IlluminationMonitor())
             monitor.thresholds = self.settings.thresholds_for(key)
             try:
                 monitor.add(illumination.analyse_jpeg(frame.payload, frame.stamp, monitor.thresholds))
             except ValueError:
                 self.pkg.log.warning("camera %s sent a frame that does not decode", key)
+        return new
 
     def illumination_report(self) -> list[dict]:
         out = []
@@ -187,29 +192,33 @@ class Monitor:
     # -- the thread -----------------------------------------------------------------------
     def _run(self, app_ref) -> None:
         next_sample = next_point = next_check = time.monotonic()
+        frames_arrive = True
         # sleep until the next task is due (at most TICK_S): no idle wake-ups on a small robot
         while not self._stop.wait(min(max(min(next_sample, next_point, next_check) - time.monotonic(), 0.01), TICK_S)):
             app = app_ref()
             if app is None:  # the app is gone (tests make many): so is the monitor
                 return
             now = time.monotonic()
-            with app.app_context():
-                robots = self.pkg.robots
-            if not (robots and robots.links) and now - self._last_demand > UNWATCHED_STOP_S:
-                with self._lock:
-                    self._thread = None  # started again by the next look (page, API, alerts)
-                return
             try:
+                # one app context a wake-up: a wake-up's own cost (a cold thread, ~0.1-0.4 ms of
+                # CPU here) is most of this thread's idle CPU, so it does as little as it can
                 with app.app_context():
+                    robots = self.pkg.robots
+                    if not (robots and robots.links) and now - self._last_demand > UNWATCHED_STOP_S:
+                        with self._lock:
+                            self._thread = None  # started again by the next look (page, API, alerts)
+                        return
                     if now >= next_sample:
                         next_sample = _advance(next_sample, 1.0 / self.settings.sample_hz, now)
-                        self.sample_illumination()
+                        frames_arrive = self.sample_illumination() > 0 or self.looking
                     if now >= next_point:
                         next_point = _advance(next_point, 1.0, now)
                         self.record_point()
                     if now >= next_check:
                         next_check = _advance(next_check, self.settings.check_interval_s, now)
                         self.evaluate()
+                    if not frames_arrive:  # no new frame last time: look again at the next point's
+                        next_sample = max(next_sample, next_point)  # wake-up, not one of its own
             except Exception:  # a diagnostics problem must not end the monitor
                 self.pkg.log.exception("diagnostics monitor")
             del app
