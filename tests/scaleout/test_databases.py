@@ -412,18 +412,23 @@ def test_the_postgres_change_marker_moves_with_writes_only(postgres):
     elsewhere.dispose()
 
 
-def test_lease_reads_are_reused_only_while_nothing_was_written(db):
-    migrate(db, "teleop", lease.MIGRATIONS)
-    clock = Clock()
-    a, b = _leases(db, clock), _leases(db, clock)
-    opened = []
-    read = db.read
+def _count_reads(db) -> list:
+    """A list that gets an item for each read transaction ``db`` opens from now on."""
+    opened, read = [], db.read
 
     def counting_read():
         opened.append(1)
         return read()
 
     db.read = counting_read
+    return opened
+
+
+def test_lease_reads_are_reused_only_while_nothing_was_written(db):
+    migrate(db, "teleop", lease.MIGRATIONS)
+    clock = Clock()
+    a, b = _leases(db, clock), _leases(db, clock)
+    opened = _count_reads(db)
     for turn in range(6):  # the lease changes hands through the other process every turn
         driver, other = (a, b) if turn % 2 == 0 else (b, a)
         assert not other.holds("bot", f"sid-{turn}")
@@ -448,14 +453,7 @@ def test_the_settings_revision_is_read_only_after_a_write_and_sees_every_process
         with here.transaction() as conn:
             conn.execute(text("CREATE TABLE other (n INTEGER)"))
         mine, theirs = PackageSettings(here), PackageSettings(elsewhere)
-        opened = []
-        read = here.read
-
-        def counting_read():
-            opened.append(1)
-            return read()
-
-        here.read = counting_read
+        opened = _count_reads(here)
         assert mine.revision() == 0
         opened.clear()
         for _ in range(20):  # nothing written: no read transaction
