@@ -50,6 +50,14 @@ def server_health() -> dict:
     return measure(realtime_connections())
 
 
+def server_disk() -> dict:
+    """The part of ``server_health()`` the diagnostics checks read, alone: the machine's disk
+    (the whole record also reads temperatures, network interfaces and this process's sockets)."""
+    from robot_link.host import disk
+
+    return disk()
+
+
 def support_snapshot() -> dict:
     """For support bundles: this installation's configuration, settings file, the package
     settings and switches an admin saved (in the database), its packages, and ``redact(text)``, which hides the installation's secret values (its secret
@@ -198,7 +206,7 @@ __all__ = [
     "PackageNamespace", "RateLimited", "Robot", "TokenBucket", "Unavailable", "__version__", "admin", "allow_framing_from", "audit",
     "attach_robot", "check", "client_socket", "cross_site_form", "current_principal", "detach_robot",
     "direct_channel", "external_account", "external_robot_scope", "external_credential", "external_url", "hookimpl", "not_found", "public",
-    "realtime_connections", "require", "require_dynamic", "same_origin_only", "served_directly", "server_health",
+    "realtime_connections", "require", "require_dynamic", "same_origin_only", "served_directly", "server_disk", "server_health",
     "socket_error", "socket_principal", "start_child", "still_valid", "support_snapshot", "maps",
 ]
 

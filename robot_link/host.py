@@ -50,16 +50,21 @@ def wireless() -> dict[str, dict]:
     return out
 
 
+def disk() -> dict:
+    """The host's root file system."""
+    usage = psutil.disk_usage("/")
+    return {"path": "/", "total": usage.total, "used": usage.used, "percent": usage.percent}
+
+
 def host_health() -> dict:
     vm = psutil.virtual_memory()
-    disk = psutil.disk_usage("/")
     stats = psutil.net_if_stats()
     return {
         "at": time.time(),
         "cpu": {"percent": psutil.cpu_percent(interval=None), "per_core": psutil.cpu_percent(interval=None, percpu=True),
                 "count": psutil.cpu_count()},
         "memory": {"total": vm.total, "available": vm.available, "percent": vm.percent},
-        "disk": {"path": "/", "total": disk.total, "used": disk.used, "percent": disk.percent},
+        "disk": disk(),
         "temperatures": temperatures(),
         "throttling": throttling(),
         "network": {name: {"up": s.isup, "speed_mbps": s.speed} for name, s in stats.items()},

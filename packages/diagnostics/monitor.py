@@ -9,8 +9,9 @@ import threading
 import time
 from collections import deque
 
-import psutil
 from sqlalchemy import text
+
+from dashboard.api import server_disk
 
 from . import checks, illumination
 from .cpu import ProcessCpu
@@ -31,13 +32,6 @@ def create_events_table(conn) -> None:
         "check_id TEXT NOT NULL, name TEXT NOT NULL, status TEXT NOT NULL, previous TEXT, "
         "value TEXT, message TEXT NOT NULL DEFAULT '')"))
     conn.execute(text("CREATE INDEX diagnostics_events_t ON diagnostics_events (t)"))
-
-
-def dashboard_disk() -> dict:
-    """The part of the dashboard's health record (``dashboard.api.server_health``) the checks
-    read: its disk. The whole record also reads temperatures, network interfaces and this
-    process's sockets: ~1.5 ms of CPU a call on a quiet machine, every 2 s an evaluation."""
-    return {"host": {"disk": {"percent": psutil.disk_usage("/").percent}}}
 
 
 def _advance(deadline: float, period: float, now: float) -> float:
@@ -163,7 +157,7 @@ class Monitor:
     def evaluate(self) -> list[dict]:
         self.robots = robot_health(self.pkg.robots)
         result = self.hysteresis.apply(checks.evaluate(
-            self.settings, dashboard_disk(), self.robots, self.camera_states(), self.illumination_report(),
+            self.settings, {"host": {"disk": server_disk()}}, self.robots, self.camera_states(), self.illumination_report(),
             process_cpu=self.cpu.percent(), pid=self.cpu.pid))
         # An event when a check's status changes, or its verdict (unstable -> too_dark).
         state = lambda c: (c["status"], c["value"] if isinstance(c["value"], str) else None)  # noqa: E731
