@@ -22,21 +22,20 @@ PERMISSION = "core.view"  # the robot list's (GET /api/robots): the bar shows th
 
 
 class RobotStatusPush:
-    def __init__(self, socketio, app=None):
+    def __init__(self, socketio, app):
         self.socketio, self.app = socketio, app  # the app: pushes come from the links' threads
         self._shells: dict[str, tuple[object, object]] = {}  # connection -> (principal, db change marker then)
-        self._scoped: dict[str, frozenset[str]] = {}  # shell connection -> its principal's robot scope
         self._lock = threading.Lock()
 
     def push(self, statuses: list[dict]) -> None:
-        if self.app is not None:
-            with self.app.app_context():
-                self._resolve_again()
+        with self.app.app_context():
+            self._resolve_again()
         # this process's links, to this process's clients only: with a message queue a broadcast
         # would reach every process's clients, and a process going down would show them all offline
         self.socketio.emit("robots", statuses, namespace="/", to=ROOM, ignore_queue=True)
         with self._lock:
-            scoped = list(self._scoped.items())
+            scoped = [(sid, principal.robots) for sid, (principal, _) in self._shells.items()
+                      if getattr(principal, "robots", None) is not None]
         for sid, scope in scoped:
             self.socketio.emit("robots", [s for s in statuses if s["name"] in scope], namespace="/", to=sid,
                                ignore_queue=True)
@@ -51,7 +50,6 @@ class RobotStatusPush:
     def left(self) -> None:
         with self._lock:
             self._shells.pop(request.sid, None)
-            self._scoped.pop(request.sid, None)
 
     def _place(self, sid: str, principal, marker, joining: bool = False) -> None:
         """Into the room of those who see every robot, or to its own scope's pushes."""
@@ -60,10 +58,6 @@ class RobotStatusPush:
             if not joining and sid not in self._shells:
                 return  # it left meanwhile
             self._shells[sid] = (principal, marker)
-            if scope is None:
-                self._scoped.pop(sid, None)
-            else:
-                self._scoped[sid] = scope
         if scope is None:
             join_room(ROOM, sid=sid, namespace="/")
         else:
@@ -84,7 +78,6 @@ class RobotStatusPush:
                 continue
             with self._lock:
                 self._shells.pop(sid, None)
-                self._scoped.pop(sid, None)
             leave_room(ROOM, sid=sid, namespace="/")
 
 
