@@ -66,7 +66,7 @@ class RosBackend(Backend):
         self._lock = threading.Lock()
         self._odometry = WheelOdometry(self.profile.kinematics)
         self._sensors: dict[str, tuple[float, Any]] = {}  # role -> (receipt time, value)
-        self._imu_errors: set[str] = set()
+        self._imu_refused = False  # an IMU message was unreadable (warned once)
         self._reach: tuple[float, str | None] = (float("-inf"), None)
         self._leds: dict | None = None
         self.node = None
@@ -165,9 +165,9 @@ class RosBackend(Backend):
         try:
             self._sensors["imu"] = (time.monotonic(), read_imu(raw))
         except ValueError as exc:  # a publisher of another type or encoding: not data
-            if str(exc) not in self._imu_errors:  # said once per kind, not at the IMU's rate
-                self._imu_errors.add(str(exc))
-                log.warning("ignored a message on %s: %s", self.full("imu"), exc)
+            level = logging.DEBUG if self._imu_refused else logging.WARNING  # said once, not at the IMU's rate
+            self._imu_refused = True
+            log.log(level, "ignored a message on %s: %s", self.full("imu"), exc)
 
     def _on_battery(self, msg) -> None:
         # sensor_msgs/BatteryState.percentage is 0..1 (NaN when unknown)

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from robot_agent.backends.sim.camera import Camera
-from robot_agent.backends.sim.robot import MAX_WHEEL_ACCEL, MAX_WHEEL_SPEED, SimRobot, velocity_for_pwm
+from robot_agent.backends.db21 import MAX_WHEEL_SPEED, velocity_for_pwm
+from robot_agent.backends.sim.robot import MAX_WHEEL_ACCEL, SimRobot
 from robot_agent.backends.sim.world import MapError, load_map, parse_map
 
 OPPOSITE = {"N": "S", "S": "N", "E": "W", "W": "E"}

@@ -12,9 +12,9 @@ from typing import Any
 from ...streams import StreamHub
 from .. import leds as led_rules
 from ..base import CAMERA_STREAM, LOCALIZATION_STREAM, TELEMETRY_STREAM, Backend, sensor_status
+from ..db21 import MAX_WHEEL_SPEED
 from .camera import Camera
 from .lab import SimLab
-from .robot import MAX_WHEEL_SPEED
 from .world import DuckietownMap, load_map
 
 TELEMETRY_HZ = 20

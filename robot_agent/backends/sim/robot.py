@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..db21 import BASELINE, MAX_WHEEL_SPEED, WHEEL_RADIUS, velocity_for_pwm  # noqa: F401 (the sim's drive)
+from ..db21 import BASELINE, MAX_WHEEL_SPEED, WHEEL_RADIUS
 from .world import DuckietownMap
 
 TICKS_PER_REV = 135
