@@ -49,7 +49,6 @@ def skip_code_generator() -> bool:
 DEFERRED = ("numpy", "yaml")
 
 
-_ABSENT = object()
 _standing_in: list[str] = []
 
 
@@ -76,8 +75,8 @@ class DeferredModule(types.ModuleType):
     def __getattr__(self, attr: str):  # only for attributes not set: everything but the above
         name = self.__name__
         with self.__dict__["_lock"]:
-            real = sys.modules.get(name, _ABSENT)
-            if real is self or real is None or real is _ABSENT:  # None: blocked, and the import says so
+            real = sys.modules.get(name)  # None: absent, or blocked (the import then says so)
+            if real is None or real is self:
                 if real is self:
                     del sys.modules[name]
                 try:
